@@ -146,7 +146,36 @@ def bench_mmd(reps: int = 40) -> None:
                   "scaling": scaling}, table)
 
 
-SECTIONS: dict[str, Callable[[], None]] = {"mmd": bench_mmd}
+# ---------------------------------------------------------------------------------------------
+# maze: batched dynamics
+# ---------------------------------------------------------------------------------------------
+def bench_maze(reps: int = 300) -> None:
+    import maze_env
+
+    lay = maze_env.LAYOUTS["square_tree"]
+    rng = np.random.default_rng(0)
+    fns, state = {}, {}
+    for n in (1, 1000):
+        # start from a spread of positions (a random walk) so that the calls mix free moves and wall hits
+        state[n] = maze_env.random_walk(lay, n, 30, seed=n)[:, -1]
+        actions = rng.uniform(-1, 1, size=(64, n, 2))
+
+        def call(n: int = n, actions: np.ndarray = actions) -> None:
+            state[n] = maze_env.step_batch(lay, state[n], actions[rng.integers(64)])
+
+        fns[f"N={n}"] = call
+    med = interleaved_medians(fns, reps)
+    rates = {name: int(name[2:]) / t for name, t in med.items()}
+    rows = [f"| {name[2:]} | {t * 1e6:.0f} | {rates[name]:,.0f} |" for name, t in med.items()]
+    table = "\n".join([
+        f"`step_batch` on square_tree, uniform random actions, median of {reps} interleaved calls.", "",
+        "| agents N | µs per call | agent-steps per second |", "|---|---|---|", *rows, "",
+        f"Target: >= 1,000,000 agent-steps/s at N = 1000: {rates['N=1000']:,.0f}.",
+    ])
+    write("maze", {"layout": "square_tree", "reps": reps, "median_s": med, "agent_steps_per_s": rates}, table)
+
+
+SECTIONS: dict[str, Callable[[], None]] = {"mmd": bench_mmd, "maze": bench_maze}
 
 
 if __name__ == "__main__":
