@@ -175,7 +175,35 @@ def bench_maze(reps: int = 300) -> None:
     write("maze", {"layout": "square_tree", "reps": reps, "median_s": med, "agent_steps_per_s": rates}, table)
 
 
-SECTIONS: dict[str, Callable[[], None]] = {"mmd": bench_mmd, "maze": bench_maze}
+# ---------------------------------------------------------------------------------------------
+# urlb: environment steps per second
+# ---------------------------------------------------------------------------------------------
+def bench_urlb(steps: int = 2000, rounds: int = 3) -> None:
+    import urlb_env
+
+    results = {}
+    for task in ("walker_stand", "quadruped_walk", "jaco_reach_top_left"):
+        env = urlb_env.make_env(task, seed=0)
+        rng = np.random.default_rng(0)
+        env.reset(seed=0)
+        rates = []
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                _, _, _, trunc, _ = env.step(rng.uniform(-1, 1, env.action_space.shape))
+                if trunc:
+                    env.reset()
+            rates.append(steps / (time.perf_counter() - t0))
+        results[task] = statistics.median(rates)
+    rows = [f"| {t} | {r:,.0f} | {2_000_000 / r / 60:.0f} |" for t, r in results.items()]
+    table = "\n".join([
+        f"Random actions, resets included, median of {rounds} rounds of {steps} steps.", "",
+        "| task | env steps per second | minutes of env time for 2M frames |", "|---|---|---|", *rows,
+    ])
+    write("urlb", {"steps": steps, "rounds": rounds, "steps_per_s": results}, table)
+
+
+SECTIONS: dict[str, Callable[[], None]] = {"mmd": bench_mmd, "maze": bench_maze, "urlb": bench_urlb}
 
 
 if __name__ == "__main__":

@@ -259,6 +259,13 @@ class MazeEnv(gym.Env):
         truncated = self._steps >= self.max_episode_steps
         return self._pos.astype(np.float32), 0.0, False, truncated, {}
 
+    def rng_state(self) -> dict:
+        """The state of the env's random stream (for exact resumption of a run)."""
+        return self.np_random.bit_generator.state
+
+    def set_rng_state(self, state: dict) -> None:
+        self.np_random.bit_generator.state = state
+
     def render(self):
         if self.render_mode != "rgb_array":
             return None
