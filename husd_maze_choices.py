@@ -1,0 +1,86 @@
+"""The square_a runs behind HUSD's maze defaults: network size, lambda, the MMD's embedding spaces.
+
+    python husd_maze_choices.py            # run what is missing (2 at a time), then write the table
+    python husd_maze_choices.py --report   # only rebuild the table from finished runs
+
+Each configuration is one `husd_ddpg.py` run (the paper's maze budget, 125,000 frames) in
+`runs/husd_choices/<name>/`; a finished run (done.json) is skipped and an interrupted one resumed, so
+the command can be repeated after an interruption. The table and each run's metrics, trajectories and
+picture go to `results/husd_choices/`.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+RUNS = ROOT / "runs" / "husd_choices"
+OUT = ROOT / "results" / "husd_choices"
+
+# name -> (flags, what it tests); seed 1 unless the name says otherwise
+CONFIGS: dict[str, tuple[list[str], str]] = {
+    "default": ([], "the defaults"),
+    "hidden256": (["--hidden-dim", "256"], "wider networks (the spec's reference runs)"),
+    "lambda0": (["--mmd-lambda", "0"], "no MMD term: CIC's reward alone"),
+    "lambda3": (["--mmd-lambda", "3"], "smaller lambda"),
+    "lambda30": (["--mmd-lambda", "30"], "larger lambda"),
+    "lambda100": (["--mmd-lambda", "100"], "the low end of the paper's range"),
+    "space_key": (["--mmd-space", "key"], "MMD on the CPC key pred_net(g(s), g(s'))"),
+    "skill_embedding": (["--mmd-skill-space", "embedding"], "skill kernel on the learned skill embedding"),
+    "default_seed2": (["--seed", "2"], "the defaults, another seed"),
+}
+
+
+def launch(name: str) -> int:
+    run_dir = RUNS / name
+    if (run_dir / "done.json").exists():
+        return 0
+    flags, _ = CONFIGS[name]
+    cmd = [sys.executable, str(ROOT / "husd_ddpg.py"), "--run-dir", str(run_dir), "--threads", "1", "--no-progress",
+           "--resume", "--checkpoint-every", "25000", *flags]
+    with (RUNS / f"{name}.log").open("a") as log:
+        return subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT).returncode
+
+
+def report() -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    rows, table = {}, ["| run | flags | what | coverage 0.5 | coverage 0.1 | final-state acc. | trajectory acc. | "
+                       "minutes |", "|---|---|---|---|---|---|---|---|"]
+    for name, (flags, what) in CONFIGS.items():
+        done = RUNS / name / "done.json"
+        if not done.exists():
+            table.append(f"| {name} | `{' '.join(flags)}` | {what} | not run | | | | |")
+            continue
+        m = json.loads(done.read_text())
+        rows[name] = {"flags": flags, **m}
+        for f in ("metrics.json", "trajectories.npz", "skills.png", "config.json"):
+            (OUT / name).mkdir(exist_ok=True)
+            shutil.copy2(RUNS / name / f, OUT / name / f)
+        table.append(f"| {name} | `{' '.join(flags)}` | {what} | {m['coverage_0.5']:.2f} | {m['coverage_0.1']:.2f} | "
+                     f"{m['final_state_accuracy']:.2f} | {m['trajectory_accuracy']:.2f} | {m['time_s'] / 60:.1f} |")
+    (OUT / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
+    text = "\n".join(["HUSD on square_a, 125,000 frames, 20 sampled trajectories per skill, chance accuracy 0.10. "
+                      "Two runs shared the 2 cores (1 thread each), so the minutes are those of a shared machine.",
+                      "", *table])
+    (OUT / "table.md").write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    RUNS.mkdir(parents=True, exist_ok=True)
+    if "--report" not in sys.argv:
+        names = [n for n in sys.argv[1:] if not n.startswith("--")] or list(CONFIGS)
+        unknown = [n for n in names if n not in CONFIGS]
+        if unknown:
+            sys.exit(f"unknown configuration(s) {unknown}; allowed: {', '.join(CONFIGS)}")
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            codes = dict(zip(names, pool.map(launch, names), strict=True))
+        failed = {n: c for n, c in codes.items() if c}
+        if failed:
+            print(f"failed runs (see runs/husd_choices/<name>.log): {failed}")
+    report()

@@ -1,0 +1,193 @@
+"""End-to-end tests of the algorithm scripts on tiny budgets: pretraining on the maze and on walker,
+finetuning from the snapshot, every error path, resume equality, NaN handling, and learning."""
+
+import importlib
+import json
+import time
+
+import numpy as np
+import pytest
+import torch
+
+import maze_env
+
+SCRIPTS = ["husd_ddpg"]
+TINY = {"batch_size": 32, "hidden_dim": 32, "num_seed_frames": 200, "progress": False, "threads": 1}
+
+
+def load(script):
+    return importlib.import_module(script)
+
+
+def run(script, run_dir, **kw):
+    mod = load(script)
+    return mod.main(mod.Args(run_dir=str(run_dir), **{**TINY, **kw}))
+
+
+@pytest.fixture(scope="module")
+def walker_snapshots(tmp_path_factory):
+    """A tiny walker pretraining run per script (shared by the finetuning and error tests)."""
+    out = {}
+    for script in SCRIPTS:
+        d = tmp_path_factory.mktemp(f"{script}_walker")
+        run(script, d, env_id="walker", num_train_frames=1000, eval_every_frames=1000, num_eval_episodes=1,
+            buffer_size=5000)
+        out[script] = d / "snapshot_1000.pt"
+    return out
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_maze_pretraining_end_to_end(script, tmp_path):
+    res = run(script, tmp_path, env_id="square_a", num_train_frames=600, num_eval_trajectories=3)
+    for f in ("config.json", "trajectories.npz", "skills.png", "metrics.json", "snapshot_600.pt", "done.json"):
+        assert (tmp_path / f).is_file(), f
+    assert not (tmp_path / "checkpoint.pt").exists()
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    for k in ("exp_name", "env_id", "seed", "mode", "snapshot_path", "versions", "git_commit"):
+        assert k in cfg
+    assert cfg["exp_name"] == script and cfg["mode"] == "pretrain"
+    data = maze_env.load_trajectories(tmp_path / "trajectories.npz")
+    assert data["positions"].shape == (10, 3, 51, 2) and data["positions_det"].shape == (10, 1, 51, 2)
+    assert maze_env.LAYOUTS["square_a"].contains(data["positions"]).all()
+    assert 0 < res["coverage_0.5"] <= 1 and res["chance"] == 0.1
+    assert list(tmp_path.glob("events.out.tfevents.*"))
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_walker_finetune_from_snapshot_writes_eval_csv(script, walker_snapshots, tmp_path):
+    snap = torch.load(walker_snapshots[script], weights_only=False)
+    assert snap["exp_name"] == script and snap["domain"] == "walker" and snap["frame"] == 1000
+    run(script, tmp_path, env_id="walker_stand", mode="finetune", snapshot_path=str(walker_snapshots[script]),
+        num_train_frames=1000, eval_every_frames=500, num_eval_episodes=1, num_sweep_skills=4,
+        sweep_steps_per_skill=50, buffer_size=5000)
+    lines = (tmp_path / "eval.csv").read_text().splitlines()
+    assert lines[0] == "frame,episode_reward,normalized_score"
+    rows = [line.split(",") for line in lines[1:]]
+    assert [int(r[0]) for r in rows] == [500, 1000]
+    for _, ret, score in rows:
+        assert float(score) == pytest.approx(float(ret) / 984, abs=1e-5)  # walker_stand's expert score
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_bad_snapshots_fail_fast_before_any_environment(script, walker_snapshots, tmp_path, monkeypatch):
+    mod = load(script)
+
+    def no_env(*a, **k):
+        raise AssertionError("an environment was built before the snapshot was checked")
+
+    monkeypatch.setattr(mod, "make_env", no_env)
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(walker_snapshots[script].read_bytes()[:1000])
+    other_algo = tmp_path / "other.pt"
+    snap = torch.load(walker_snapshots[script], weights_only=False)
+    torch.save({**snap, "exp_name": "someone_else"}, other_algo)
+    cases = [(tmp_path / "missing.pt", FileNotFoundError, "no snapshot"),
+             (corrupt, ValueError, "not a readable snapshot"),
+             (other_algo, ValueError, "pretrained by 'someone_else'"),
+             (walker_snapshots[script], ValueError, "'walker' domain")]
+    for path, err, match in cases:
+        env_id = "quadruped_run" if path == walker_snapshots[script] else "walker_run"
+        t0 = time.time()
+        with pytest.raises(err, match=match):
+            run(script, tmp_path / "ft", env_id=env_id, mode="finetune", snapshot_path=str(path))
+        assert time.time() - t0 < 1.0
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize("kw,err,match", [
+    ({"env_id": "square_q"}, ValueError, "allowed: square_a"),
+    ({"env_id": "square_a", "mode": "finetune", "snapshot_path": "x.pt"}, ValueError, "no extrinsic reward"),
+    ({"env_id": "walker_run", "mode": "finetune"}, ValueError, "needs --snapshot-path"),
+    ({"env_id": "walker", "mode": "finetune", "snapshot_path": "x.pt"}, ValueError, "needs a URLB task"),
+    ({"batch_size": 0}, ValueError, "--batch-size=0"),
+    ({"knn_k": 64}, ValueError, "--knn-k"),
+])
+def test_bad_flags(script, tmp_path, kw, err, match):
+    with pytest.raises(err, match=match):
+        run(script, tmp_path, **kw)
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_existing_run_folder_is_never_overwritten(script, tmp_path):
+    (tmp_path / "notes.txt").write_text("my results")
+    with pytest.raises(FileExistsError, match="--resume"):
+        run(script, tmp_path, num_train_frames=300)
+    assert (tmp_path / "notes.txt").read_text() == "my results"
+
+
+def params(path):
+    snap = torch.load(path, weights_only=False)
+    return {f"{net}.{k}": v for net in ("actor", "critic") for k, v in snap[net].items()}
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
+    kw = {"env_id": "square_a", "num_train_frames": 1000, "num_eval_trajectories": 2, "seed": 3}
+    run(script, tmp_path / "full", **kw)
+
+    calls = {"n": 0}
+    real_step = maze_env.MazeEnv.step
+
+    def crashing_step(self, action):
+        calls["n"] += 1
+        if calls["n"] == 780:
+            raise KeyboardInterrupt("killed")
+        return real_step(self, action)
+
+    monkeypatch.setattr(maze_env.MazeEnv, "step", crashing_step)
+    with pytest.raises(KeyboardInterrupt):
+        run(script, tmp_path / "split", checkpoint_every=300, **kw)
+    monkeypatch.setattr(maze_env.MazeEnv, "step", real_step)
+    ckpt = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)
+    assert ckpt["step"] == 600  # checkpoints at 300 and 600 frames (episode ends), the crash at 780
+    run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)
+    a, b = params(tmp_path / "full" / "snapshot_1000.pt"), params(tmp_path / "split" / "snapshot_1000.pt")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    # a finished run resumed again does nothing
+    assert run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)["frames"] == 1000
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_nan_stops_the_run_and_keeps_the_checkpoint(script, tmp_path, monkeypatch):
+    mod = load(script)
+    real = mod.Agent.update
+    state = {"n": 0}
+
+    def poisoned(self, b, gen, intrinsic):
+        m = real(self, b, gen, intrinsic)
+        state["n"] += 1
+        if state["n"] > 150:
+            m["losses/critic_loss"] = m["losses/critic_loss"] * float("nan")
+        return m
+
+    monkeypatch.setattr(mod.Agent, "update", poisoned)
+    with pytest.raises(FloatingPointError, match="critic_loss"):
+        run(script, tmp_path, num_train_frames=1000, checkpoint_every=300, num_eval_trajectories=2)
+    assert (tmp_path / "checkpoint.pt").is_file() and not (tmp_path / "done.json").exists()
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["step"] == 300
+
+
+def test_husd_reward_has_no_gradient_and_prefers_skill_dependent_states():
+    import husd_ddpg as H
+
+    args, _ = H.resolve(H.Args(mmd_space="raw", hidden_dim=32, batch_size=256))
+    agent = H.Agent(args, 2, 2, torch.device("cpu"))
+    g = torch.Generator().manual_seed(0)
+    skill = torch.eye(10)[torch.randint(0, 10, (256,), generator=g)]
+    indep = skill[torch.randperm(256, generator=g)]
+    obs = torch.randn(256, 2, generator=g)
+    dependent = skill @ torch.randn(10, 2, generator=g) * 0.5 + 0.02 * torch.randn(256, 2, generator=g)
+    batch = {"obs": obs, "skill": skill, "indep_skill": indep}
+    r_dep, m_dep = agent.intrinsic_reward({**batch, "next_obs": dependent})
+    _, m_ind = agent.intrinsic_reward({**batch, "next_obs": torch.randn(256, 2, generator=g) * 0.5})
+    assert not r_dep.requires_grad and r_dep.shape == (256, 1)
+    assert m_dep["charts/r_mmd"] > m_ind["charts/r_mmd"] + 0.01
+
+
+@pytest.mark.slow
+def test_short_maze_run_learns_separable_skills(tmp_path):
+    """~1 minute: HUSD's skills on square_a are far above chance (0.1) after 12k frames."""
+    res = load("husd_ddpg").main(load("husd_ddpg").Args(run_dir=str(tmp_path), num_train_frames=12_000,
+                                                        progress=False, seed=0))
+    assert res["final_state_accuracy"] >= 0.5 and res["coverage_0.5"] > 0.3
+    assert np.isfinite([res["trajectory_accuracy"]]).all()
