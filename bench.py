@@ -203,7 +203,88 @@ def bench_urlb(steps: int = 2000, rounds: int = 3) -> None:
     write("urlb", {"steps": steps, "rounds": rounds, "steps_per_s": results}, table)
 
 
-SECTIONS: dict[str, Callable[[], None]] = {"mmd": bench_mmd, "maze": bench_maze, "urlb": bench_urlb}
+# ---------------------------------------------------------------------------------------------
+# agents: one update of each algorithm, its parts, and whole training loops
+# ---------------------------------------------------------------------------------------------
+AGENT_SCRIPTS = ("cic_ddpg", "husd_ddpg", "apt_ddpg", "becl_ddpg")
+
+
+def _agent_and_batch(mod, env_id: str, obs_dim: int, act_dim: int):
+    args, _ = mod.resolve(mod.Args(env_id=env_id))
+    agent = mod.Agent(args, obs_dim, act_dim, torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    rb = mod.ReplayBuffer(20 * 51 * 4, obs_dim, act_dim, args.skill_dim, args.nstep, args.gamma)
+    for _ in range(4 * 20):  # 80 short episodes of random data
+        skill = mod.sample_skill(args, rng)
+        for t in range(50):
+            rb.add(rng.normal(size=obs_dim), rng.uniform(-1, 1, act_dim), 0.0, skill, t == 0)
+        rb.add(rng.normal(size=obs_dim), None, 0.0, skill, False)
+    return args, agent, rb, rng
+
+
+def bench_agents(reps: int = 15) -> None:
+    import importlib
+
+    scripts = [s for s in AGENT_SCRIPTS if (Path(__file__).parent / f"{s}.py").exists()]
+    sizes = {"maze": ("square_a", 2, 2), "urlb": ("walker", 24, 6)}
+    med: dict[str, dict[str, dict[str, float]]] = {}
+    for size, (env_id, obs_dim, act_dim) in sizes.items():
+        fns = {}
+        for script in scripts:
+            mod = importlib.import_module(script)
+            args, agent, rb, rng = _agent_and_batch(mod, env_id, obs_dim, act_dim)
+            gen = torch.Generator().manual_seed(0)
+            batch = mod.to_torch(rb.sample(args.batch_size, rng), agent.device)
+
+            def update(mod=mod, agent=agent, rb=rb, rng=rng, gen=gen, args=args) -> None:
+                agent.update(mod.to_torch(rb.sample(args.batch_size, rng), agent.device), gen, True)
+
+            fns[f"{script}/update"] = update
+            for part, fn in agent.bench_parts(batch, gen).items():
+                fns[f"{script}/{part}"] = fn
+        m = interleaved_medians(fns, reps if size == "urlb" else 4 * reps)
+        med[size] = {s: {k.split("/", 1)[1]: v for k, v in m.items() if k.startswith(s + "/")} for s in scripts}
+
+    # whole pretraining loops (env, acting, replay, updates), maze and walker, in frames per second
+    loops = {}
+    for script in scripts:
+        mod = importlib.import_module(script)
+        import tempfile
+
+        for size, kw in {"maze": {"env_id": "square_a", "num_train_frames": 6000, "num_seed_frames": 2000},
+                         "urlb": {"env_id": "walker", "num_train_frames": 1400, "num_seed_frames": 1000,
+                                  "eval_every_frames": 10**9, "buffer_size": 5000}}.items():
+            with tempfile.TemporaryDirectory() as d:
+                t0 = time.perf_counter()
+                mod.main(mod.Args(run_dir=d, progress=False, **kw))
+                seconds = time.perf_counter() - t0
+            loops.setdefault(script, {})[size] = {"frames": kw["num_train_frames"], "seconds": seconds,
+                                                  "fps": kw["num_train_frames"] / seconds}
+
+    base = "cic_ddpg" if "cic_ddpg" in scripts else scripts[0]
+    lines = [f"Median of interleaved calls ({4 * reps} at the maze size: batch 256, hidden 256; {reps} at the URLB "
+             "size: walker, batch 1024, hidden 1024), one process, "
+             f"{torch.get_num_threads()} threads. Parts are timed separately on one batch.", ""]
+    for size in sizes:
+        lines += [f"**{size} size**", "", "| script | update ms | updates/s | vs " + base + " | parts (ms) |",
+                  "|---|---|---|---|---|"]
+        for script in scripts:
+            m = med[size][script]
+            parts = ", ".join(f"{k} {v * 1e3:.1f}" for k, v in m.items() if k != "update")
+            lines.append(f"| {script} | {m['update'] * 1e3:.1f} | {1 / m['update']:.1f} | "
+                         f"{m['update'] / med[size][base]['update']:.2f} | {parts} |")
+        lines.append("")
+    lines += ["Whole pretraining loops (environment, acting, replay and updates; the first frames are random "
+              "seeding without updates, so the rate is an upper bound of the steady state):", "",
+              "| script | maze: frames, s, frames/s | walker: frames, s, frames/s |", "|---|---|---|"]
+    for script, ls in loops.items():
+        cells = [f"{v['frames']}, {v['seconds']:.1f}, {v['fps']:.0f}" for v in ls.values()]
+        lines.append(f"| {script} | {' | '.join(cells)} |")
+    write("agents", {"reps": reps, "median_s": med, "loops": loops}, "\n".join(lines))
+
+
+SECTIONS: dict[str, Callable[[], None]] = {"mmd": bench_mmd, "maze": bench_maze, "urlb": bench_urlb,
+                                           "agents": bench_agents}
 
 
 if __name__ == "__main__":

@@ -526,6 +526,14 @@ class Agent:
                 pt.lerp_(p, self.args.critic_target_tau)
         return m
 
+    def bench_parts(self, b: dict[str, torch.Tensor], gen: torch.Generator) -> dict:
+        """The parts of `update` as separate calls, for bench.py."""
+        x = torch.cat([b["obs"], b["skill"]], 1)
+        next_x = torch.cat([b["next_obs"], b["skill"]], 1)
+        return {"representation": lambda: self.update_representation(b), "reward": lambda: self.intrinsic_reward(b),
+                "critic": lambda: self.update_critic(x, b["action"], b["reward"], b["discount"], next_x, gen),
+                "actor": lambda: self.update_actor(x, gen)}
+
 
 def to_torch(batch: dict[str, np.ndarray], device: torch.device) -> dict[str, torch.Tensor]:
     return {k: torch.as_tensor(v, device=device) for k, v in batch.items()}
