@@ -82,7 +82,7 @@ class Args:
     batch_size: int | None = None
     """mini-batch size (default: 1024 URLB, 256 maze)"""
     hidden_dim: int | None = None
-    """hidden width of the actor, the critic and the CIC networks (default: 1024 URLB, 256 maze)"""
+    """hidden width of the actor, the critic and the CIC networks (default: 1024 URLB, 128 maze)"""
     lr: float = 1e-4
     """Adam learning rate of every network"""
     nstep: int = 3
@@ -183,7 +183,7 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
     if args.batch_size is None:
         args.batch_size = 1024 if big else 256
     if args.hidden_dim is None:
-        args.hidden_dim = 1024 if big else 256
+        args.hidden_dim = 1024 if big else 128
     if args.skill_type == "auto":
         args.skill_type = "uniform" if big else "onehot"
     if args.skill_dim is None:

@@ -24,14 +24,14 @@ OUT = ROOT / "results" / "husd_choices"
 
 # name -> (flags, what it tests); seed 1 unless the name says otherwise
 CONFIGS: dict[str, tuple[list[str], str]] = {
-    "default": ([], "the defaults"),
-    "hidden256": (["--hidden-dim", "256"], "wider networks (the spec's reference runs)"),
+    "default": ([], "the defaults (lambda 10, MMD on normalised g(s'), raw one-hot skills, hidden 128)"),
     "lambda0": (["--mmd-lambda", "0"], "no MMD term: CIC's reward alone"),
-    "lambda3": (["--mmd-lambda", "3"], "smaller lambda"),
-    "lambda30": (["--mmd-lambda", "30"], "larger lambda"),
     "lambda100": (["--mmd-lambda", "100"], "the low end of the paper's range"),
     "space_key": (["--mmd-space", "key"], "MMD on the CPC key pred_net(g(s), g(s'))"),
     "skill_embedding": (["--mmd-skill-space", "embedding"], "skill kernel on the learned skill embedding"),
+    "hidden256": (["--hidden-dim", "256"], "wider networks (the spec's reference runs)"),
+    "lambda3": (["--mmd-lambda", "3"], "smaller lambda"),
+    "lambda30": (["--mmd-lambda", "30"], "larger lambda"),
     "default_seed2": (["--seed", "2"], "the defaults, another seed"),
 }
 
