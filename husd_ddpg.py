@@ -27,6 +27,9 @@ import maze_env
 import mmd
 
 SNAPSHOT_FORMAT = 1
+# flags that may change between a run and its --resume (they do not change what is computed)
+RUN_CONTROL_FLAGS = {"resume", "checkpoint_every", "progress", "threads", "track", "wandb_project_name",
+                     "wandb_entity", "capture_video", "cuda", "run_dir"}
 
 
 @dataclass
@@ -120,7 +123,7 @@ class Args:
 
     # HUSD's disentanglement reward
     mmd_lambda: float = 10.0
-    """weight lambda of the MMD reward (chosen on square_a: README, "Choosing lambda")"""
+    """weight lambda of the MMD reward (chosen on square_a: README, "HUSD's maze choices")"""
     mmd_bandwidths: tuple[float, ...] = (0.1, 0.325, 0.55, 0.775, 1.0)
     """Gaussian bandwidths (paper Table 3: 5 in [0.1, 1], uniform weights)"""
     mmd_r: int = 250
@@ -621,10 +624,8 @@ def main(args: Args) -> dict:
             except Exception as e:
                 raise ValueError(f"{ckpt_path} is unreadable ({e}); move it away to restart the run from "
                                  "scratch") from e
-            saved = checkpoint["args"]
-            keys = ("exp_name", "env_id", "seed", "mode", "num_train_frames", "batch_size", "hidden_dim", "skill_dim",
-                    "mmd_lambda", "snapshot_path")
-            differ = [k for k in keys if saved[k] != getattr(args, k)]
+            saved, now = checkpoint["args"], asdict(args)
+            differ = [k for k in now if k not in RUN_CONTROL_FLAGS and saved.get(k) != now[k]]
             if differ:
                 raise ValueError(f"--resume: {', '.join(differ)} differ from the checkpointed run in {run_dir}")
     run_dir.mkdir(parents=True, exist_ok=True)

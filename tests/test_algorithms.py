@@ -11,7 +11,7 @@ import torch
 
 import maze_env
 
-SCRIPTS = ["husd_ddpg"]
+SCRIPTS = ["husd_ddpg", "cic_ddpg"]
 TINY = {"batch_size": 32, "hidden_dim": 32, "num_seed_frames": 200, "progress": False, "threads": 1}
 
 
@@ -191,3 +191,33 @@ def test_short_maze_run_learns_separable_skills(tmp_path):
                                                         progress=False, seed=0))
     assert res["final_state_accuracy"] >= 0.5 and res["coverage_0.5"] > 0.3
     assert np.isfinite([res["trajectory_accuracy"]]).all()
+
+
+@pytest.mark.parametrize("script", ["husd_ddpg", "cic_ddpg"])
+def test_cpc_loss_matches_brute_force_infonce(script):
+    mod = load(script)
+    g = torch.Generator().manual_seed(1)
+    q, k = torch.randn(6, 4, generator=g, dtype=torch.float64), torch.randn(6, 4, generator=g, dtype=torch.float64)
+    qn, kn = q / q.norm(dim=1, keepdim=True), k / k.norm(dim=1, keepdim=True)
+    ref = 0.0
+    for i in range(6):
+        logits = [float(qn[i] @ kn[j]) / 0.5 for j in range(6)]
+        ref += -(logits[i] - np.log(np.sum(np.exp(logits))))
+    assert float(mod.cpc_loss(q, k, 0.5)) == pytest.approx(ref / 6, abs=1e-10)
+
+
+def test_cic_reward_is_husd_reward_without_mmd():
+    import cic_ddpg
+    import husd_ddpg
+
+    torch.manual_seed(0)
+    a_h, _ = husd_ddpg.resolve(husd_ddpg.Args(hidden_dim=32, batch_size=64, mmd_lambda=0.0))
+    agent_h = husd_ddpg.Agent(a_h, 2, 2, torch.device("cpu"))
+    a_c, _ = cic_ddpg.resolve(cic_ddpg.Args(hidden_dim=32, batch_size=64))
+    agent_c = cic_ddpg.Agent(a_c, 2, 2, torch.device("cpu"))
+    agent_c.cic.load_state_dict(agent_h.cic.state_dict())
+    g = torch.Generator().manual_seed(2)
+    skill = torch.eye(10)[torch.randint(0, 10, (64,), generator=g)]
+    b = {"obs": torch.randn(64, 2, generator=g), "next_obs": torch.randn(64, 2, generator=g), "skill": skill,
+         "indep_skill": skill.flip(0)}
+    torch.testing.assert_close(agent_h.intrinsic_reward(b)[0], agent_c.intrinsic_reward(b)[0])
