@@ -137,9 +137,10 @@ class Args:
 
     # Finetuning
     num_sweep_skills: int = 80
-    """skill values c * ones, c in linspace(0, 1, num_sweep_skills), tried during the first frames"""
+    """continuous skills: values c * ones, c in linspace(0, 1, num_sweep_skills), tried first (one-hot
+    skills: each of them)"""
     sweep_steps_per_skill: int = 50
-    """steps per swept skill value"""
+    """steps per swept skill"""
     expert_table: Literal["husd", "urlb"] = "husd"
     """expert scores that normalise finetuning returns (HUSD paper Table 4, or URLB's table)"""
 
@@ -375,6 +376,14 @@ def sample_skill(args: Args, rng: np.random.Generator) -> np.ndarray:
     if args.skill_type == "onehot":
         return np.eye(args.skill_dim, dtype=np.float32)[rng.integers(args.skill_dim)]
     return rng.uniform(0.0, 1.0, size=args.skill_dim).astype(np.float32)
+
+
+def sweep_skills(args: Args) -> np.ndarray:
+    """(S, skill_dim) skills tried one after the other at the start of finetuning (HUSD paper): c * ones
+    for c in linspace(0, 1, num_sweep_skills); for one-hot skills, each of them."""
+    if args.skill_type == "onehot":
+        return np.eye(args.skill_dim, dtype=np.float32)
+    return np.linspace(0.0, 1.0, args.num_sweep_skills, dtype=np.float32)[:, None] * np.ones(args.skill_dim, np.float32)
 
 
 def raw_skill_scale(args: Args) -> float:
@@ -660,8 +669,8 @@ def main(args: Args) -> dict:
 
     # State of the loop
     step, episode, next_ckpt = 0, 0, args.checkpoint_every or None
-    sweep_values = np.linspace(0.0, 1.0, args.num_sweep_skills, dtype=np.float32)
-    sweep_scores = np.zeros(args.num_sweep_skills)
+    candidates = sweep_skills(args) if args.mode == "finetune" else np.zeros((0, args.skill_dim), np.float32)
+    sweep_scores = np.zeros(len(candidates))
     chosen_skill = None
     if checkpoint is not None:
         for k, mod in agent.modules().items():
@@ -740,7 +749,7 @@ def main(args: Args) -> dict:
     sums: dict[str, torch.Tensor] = {}
     n_updates, log_every = 0, 1000
     intrinsic = args.mode == "pretrain"
-    sweep_len = args.num_sweep_skills * args.sweep_steps_per_skill if args.mode == "finetune" else 0
+    sweep_len = len(candidates) * args.sweep_steps_per_skill
     bar = tqdm(total=args.num_train_frames, initial=step, disable=not args.progress, desc=args.run_name,
                dynamic_ncols=True)
     start_time, start_step = time.time(), step
@@ -753,22 +762,21 @@ def main(args: Args) -> dict:
         # skill: resampled every update_skill_every_step steps in pretraining; swept, then fixed, in finetuning
         if args.mode == "finetune":
             if step < sweep_len:
-                k = step // args.sweep_steps_per_skill
-                skill = np.full(args.skill_dim, sweep_values[k], dtype=np.float32)
+                skill = candidates[step // args.sweep_steps_per_skill]
             elif chosen_skill is None:
                 best = int(np.argmax(sweep_scores))
-                chosen_skill = np.full(args.skill_dim, sweep_values[best], dtype=np.float32)
+                chosen_skill = candidates[best]
                 for k_, v in enumerate(sweep_scores):
                     writer.add_scalar("charts/skill_sweep_reward", v, k_)
-                writer.add_scalar("charts/chosen_skill_value", sweep_values[best], step)
-                bar.write(f"skill sweep: best c = {sweep_values[best]:.3f} (mean reward {sweep_scores[best]:.4f})")
+                writer.add_scalar("charts/chosen_skill_index", best, step)
+                bar.write(f"skill sweep: best of {len(candidates)} is #{best} (mean reward {sweep_scores[best]:.4f})")
             if chosen_skill is not None:
                 skill = chosen_skill
         elif ep_len > 0 and ep_len % args.update_skill_every_step == 0:
             skill = sample_skill(args, rng)
 
         # act: random actions while seeding (pretraining), the pretrained policy during the sweep
-        if step < args.num_seed_frames and args.mode == "pretrain":
+        if step < args.num_seed_frames and (args.mode == "pretrain" or sweep_len == 0):
             action = rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
         else:
             action = agent.act(obs, skill, gen, explore_=True)
