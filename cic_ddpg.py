@@ -719,7 +719,7 @@ def main(args: Args) -> dict:
         if args.mode == "finetune":
             if step < sweep_len:
                 skill = candidates[step // args.sweep_steps_per_skill]
-            elif chosen_skill is None:
+            elif chosen_skill is None and len(candidates) > 0:
                 best = int(np.argmax(sweep_scores))
                 chosen_skill = candidates[best]
                 for k_, v in enumerate(sweep_scores):

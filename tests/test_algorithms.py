@@ -1,6 +1,7 @@
 """End-to-end tests of the algorithm scripts on tiny budgets: pretraining on the maze and on walker,
 finetuning from the snapshot, every error path, resume equality, NaN handling, and learning."""
 
+import dataclasses
 import importlib
 import json
 import time
@@ -11,7 +12,7 @@ import torch
 
 import maze_env
 
-SCRIPTS = ["husd_ddpg", "cic_ddpg"]
+SCRIPTS = ["husd_ddpg", "cic_ddpg", "apt_ddpg"]
 TINY = {"batch_size": 32, "hidden_dim": 32, "num_seed_frames": 200, "progress": False, "threads": 1}
 
 
@@ -20,8 +21,11 @@ def load(script):
 
 
 def run(script, run_dir, **kw):
+    """main() of a script with the tiny settings; flags a script does not have (APT has no skill sweep) are
+    dropped."""
     mod = load(script)
-    return mod.main(mod.Args(run_dir=str(run_dir), **{**TINY, **kw}))
+    flags = {f.name for f in dataclasses.fields(mod.Args) if f.init}
+    return mod.main(mod.Args(run_dir=str(run_dir), **{k: v for k, v in {**TINY, **kw}.items() if k in flags}))
 
 
 @pytest.fixture(scope="module")
@@ -221,3 +225,25 @@ def test_cic_reward_is_husd_reward_without_mmd():
     b = {"obs": torch.randn(64, 2, generator=g), "next_obs": torch.randn(64, 2, generator=g), "skill": skill,
          "indep_skill": skill.flip(0)}
     torch.testing.assert_close(agent_h.intrinsic_reward(b)[0], agent_c.intrinsic_reward(b)[0])
+
+
+def test_apt_icm_loss_and_entropy_reward_against_brute_force():
+    import apt_ddpg
+
+    args, _ = apt_ddpg.resolve(apt_ddpg.Args(hidden_dim=16, icm_rep_dim=8, batch_size=20))
+    agent = apt_ddpg.Agent(args, 3, 2, torch.device("cpu"))
+    g = torch.Generator().manual_seed(4)
+    b = {"obs": torch.randn(20, 3, generator=g), "next_obs": torch.randn(20, 3, generator=g),
+         "action": torch.rand(20, 2, generator=g) * 2 - 1, "skill": torch.zeros(20, 0)}
+    with torch.no_grad():
+        rep, next_rep_hat, action_hat = agent.icm(b["obs"], b["action"], b["next_obs"])
+        fwd = np.mean([float(((rep[i] - next_rep_hat[i]) ** 2).sum().sqrt()) for i in range(20)])
+        inv = np.mean([float(((b["action"][i] - action_hat[i]) ** 2).sum().sqrt()) for i in range(20)])
+        assert float(apt_ddpg.icm_loss(rep, next_rep_hat, b["action"], action_hat)) == pytest.approx(fwd + inv, 1e-6)
+        r, _ = agent.intrinsic_reward(b)
+        ref = []
+        for i in range(20):  # k = 12 nearest (self included), no normalisation, no clip
+            d = sorted(float(((rep[i] - rep[j]) ** 2).sum().sqrt()) for j in range(20))[:12]
+            ref.append(np.log1p(np.mean(d)))
+    np.testing.assert_allclose(r.squeeze(1).numpy(), ref, atol=1e-5)
+    assert args.knn_k == 12 and not args.knn_rms and args.skill_dim == 0
