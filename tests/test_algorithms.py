@@ -4,6 +4,7 @@ finetuning from the snapshot, every error path, resume equality, NaN handling, a
 import dataclasses
 import importlib
 import json
+import math
 import time
 
 import numpy as np
@@ -12,7 +13,7 @@ import torch
 
 import maze_env
 
-SCRIPTS = ["husd_ddpg", "cic_ddpg", "apt_ddpg"]
+SCRIPTS = ["husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg"]
 TINY = {"batch_size": 32, "hidden_dim": 32, "num_seed_frames": 200, "progress": False, "threads": 1}
 
 
@@ -107,6 +108,8 @@ def test_bad_snapshots_fail_fast_before_any_environment(script, walker_snapshots
     ({"knn_k": 64}, ValueError, "--knn-k"),
 ])
 def test_bad_flags(script, tmp_path, kw, err, match):
+    if not set(kw) <= {f.name for f in dataclasses.fields(load(script).Args) if f.init}:
+        pytest.skip(f"{script} has no flag {set(kw)}")
     with pytest.raises(err, match=match):
         run(script, tmp_path, **kw)
 
@@ -157,8 +160,8 @@ def test_nan_stops_the_run_and_keeps_the_checkpoint(script, tmp_path, monkeypatc
     real = mod.Agent.update
     state = {"n": 0}
 
-    def poisoned(self, b, gen, intrinsic):
-        m = real(self, b, gen, intrinsic)
+    def poisoned(self, *a, **k):
+        m = real(self, *a, **k)
         state["n"] += 1
         if state["n"] > 150:
             m["losses/critic_loss"] = m["losses/critic_loss"] * float("nan")
@@ -247,3 +250,27 @@ def test_apt_icm_loss_and_entropy_reward_against_brute_force():
             ref.append(np.log1p(np.mean(d)))
     np.testing.assert_allclose(r.squeeze(1).numpy(), ref, atol=1e-5)
     assert args.knn_k == 12 and not args.knn_rms and args.skill_dim == 0
+
+
+def test_becl_loss_and_reward_against_brute_force():
+    import becl_ddpg
+
+    g = torch.Generator().manual_seed(5)
+    feats = torch.nn.functional.normalize(torch.randn(7, 3, generator=g, dtype=torch.float64), dim=1)
+    labels = [0, 1, 0, 2, 1, 0, 3]  # skills 2 and 3 have no other sample: their positive is sample 0
+    skill = torch.eye(4, dtype=torch.float64)[labels]
+    got = becl_ddpg.becl_loss(feats, skill, 0.5)
+    for i in range(7):
+        sim = [math.exp(float(feats[i] @ feats[j]) / 0.5) for j in range(7)]
+        others = [j for j in range(7) if j != i and labels[j] == labels[i]]
+        pos = sim[others[0]] if others else sim[0]
+        neg = sum(sim[j] for j in range(7) if j != i)
+        assert float(got[i]) == pytest.approx(-math.log(pos / (neg + 1e-6) + 1e-6), abs=1e-10)
+    args, _ = becl_ddpg.resolve(becl_ddpg.Args(hidden_dim=16, batch_size=16))
+    agent = becl_ddpg.Agent(args, 2, 2, torch.device("cpu"))
+    b = {"next_obs": torch.randn(16, 2, generator=g), "skill": torch.eye(10)[torch.randint(0, 10, (16,), generator=g)]}
+    r, _ = agent.intrinsic_reward(b)
+    with torch.no_grad():
+        ref = torch.exp(-becl_ddpg.becl_loss(agent.becl(b["next_obs"]), b["skill"], 0.5))
+    torch.testing.assert_close(r.squeeze(1), ref)
+    assert ((r > 0) & (r <= 1 + 1e-6)).all() and args.skill_dim == 10 and args.sweep_steps_per_skill == 400
