@@ -251,8 +251,8 @@ def bench_agents(reps: int = 15) -> None:
         mod = importlib.import_module(script)
         import tempfile
 
-        for size, kw in {"maze": {"env_id": "square_a", "num_train_frames": 6000, "num_seed_frames": 2000},
-                         "urlb": {"env_id": "walker", "num_train_frames": 1400, "num_seed_frames": 1000,
+        for size, kw in {"maze": {"env_id": "square_a", "num_train_frames": 4000, "num_seed_frames": 2000},
+                         "urlb": {"env_id": "walker", "num_train_frames": 1100, "num_seed_frames": 1000,
                                   "eval_every_frames": 10**9, "buffer_size": 5000}}.items():
             with tempfile.TemporaryDirectory() as d:
                 t0 = time.perf_counter()

@@ -297,6 +297,7 @@ class ReplayBuffer:
         self.ptr = 0
         self.size = 0
         self._t = 0
+        self._n_valid = 0  # = valid[:size].sum(), kept up to date (summing 1e6 flags every step is slow)
 
     def add(self, obs: np.ndarray, action: np.ndarray | None, reward: float, skill: np.ndarray, first: bool) -> None:
         """Write one row; `action is None` for the final observation of an episode."""
@@ -305,16 +306,19 @@ class ReplayBuffer:
             self._t = 0
         self.obs[j], self.skill[j], self.reward[j] = obs, skill, reward
         self.action[j] = 0.0 if action is None else action
+        self._n_valid -= int(self.valid[j])
         self.valid[j] = False
         self.t_in_episode[j] = self._t
         if self._t >= self.nstep:
-            self.valid[(j - self.nstep) % self.capacity] = True
+            start = (j - self.nstep) % self.capacity
+            self._n_valid += int(not self.valid[start])
+            self.valid[start] = True
         self._t += 1
         self.ptr = (j + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
     def num_valid(self) -> int:
-        return int(self.valid[: self.size].sum())
+        return self._n_valid
 
     def _indices(self, n: int, rng: np.random.Generator) -> np.ndarray:
         idx = rng.integers(0, self.size, size=n)
@@ -348,6 +352,7 @@ class ReplayBuffer:
         self.obs[:n], self.action[:n], self.reward[:n] = d["obs"], d["action"], d["reward"]
         self.skill[:n], self.valid[:n], self.t_in_episode[:n] = d["skill"], d["valid"], d["t"]
         self.ptr, self.size, self._t = d["ptr"], n, d["_t"]
+        self._n_valid = int(self.valid[:n].sum())
 
 
 # ---------------------------------------------------------------------------------------------

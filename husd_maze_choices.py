@@ -29,8 +29,6 @@ CONFIGS: dict[str, tuple[list[str], str]] = {
     "lambda100": (["--mmd-lambda", "100"], "the low end of the paper's range"),
     "space_key": (["--mmd-space", "key"], "MMD on the CPC key pred_net(g(s), g(s'))"),
     "skill_embedding": (["--mmd-skill-space", "embedding"], "skill kernel on the learned skill embedding"),
-    "hidden256": (["--hidden-dim", "256"], "wider networks (the spec's reference runs)"),
-    "lambda3": (["--mmd-lambda", "3"], "smaller lambda"),
     "lambda30": (["--mmd-lambda", "30"], "larger lambda"),
     "default_seed2": (["--seed", "2"], "the defaults, another seed"),
 }

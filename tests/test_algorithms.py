@@ -274,3 +274,23 @@ def test_becl_loss_and_reward_against_brute_force():
         ref = torch.exp(-becl_ddpg.becl_loss(agent.becl(b["next_obs"]), b["skill"], 0.5))
     torch.testing.assert_close(r.squeeze(1), ref)
     assert ((r > 0) & (r <= 1 + 1e-6)).all() and args.skill_dim == 10 and args.sweep_steps_per_skill == 400
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_replay_nstep_sampling_stays_inside_episodes_and_wraps(script):
+    mod = load(script)
+    rb = mod.ReplayBuffer(capacity=53, obs_dim=1, act_dim=1, skill_dim=1, nstep=3, gamma=0.5)
+    t_global = 0
+    for ep in range(4):  # 4 episodes of 20 steps = 84 rows: the buffer wraps around
+        for t in range(20):
+            rb.add(np.array([t_global]), np.array([t]), float(t), np.array([ep]), t == 0)
+            t_global += 1
+        rb.add(np.array([t_global]), None, 0.0, np.array([ep]), False)
+        t_global += 1
+        assert rb.num_valid() == int(rb.valid[: rb.size].sum())
+    b = rb.sample(500, np.random.default_rng(0))
+    obs, nxt, act = b["obs"][:, 0], b["next_obs"][:, 0], b["action"][:, 0]
+    assert (nxt - obs == 3).all()  # next_obs is 3 steps later, never across an episode boundary
+    assert (b["skill"][:, 0] >= 1).all()  # episode 0 was overwritten and never sampled with stale rows
+    np.testing.assert_allclose(b["reward"][:, 0], act + 0.5 * (act + 1) + 0.25 * (act + 2))  # r_t = t
+    assert (b["discount"] == 0.125).all() and b["indep_skill"].shape == (500, 1)
