@@ -635,7 +635,6 @@ def main(args: Args) -> dict:
         sweep_scores = checkpoint["sweep_scores"]
         chosen_skill = checkpoint["chosen_skill"]
         next_ckpt = checkpoint["next_ckpt"]
-    if checkpoint is not None and "env_rng" in checkpoint:
         env.unwrapped.set_rng_state(checkpoint["env_rng"])
         if eval_env is not None:
             eval_env.unwrapped.set_rng_state(checkpoint["eval_env_rng"])
@@ -680,6 +679,7 @@ def main(args: Args) -> dict:
         atomic_save({"args": asdict(args), "step": step, "episode": episode, "next_ckpt": next_ckpt,
                      "agent": {k: m.state_dict() for k, m in agent.modules().items()}, "buffer": rb.state_dict(),
                      "rng": rng.bit_generator.state, "gen": gen.get_state(),
+                     "rng_eval": rng_eval.bit_generator.state, "gen_eval": gen_eval.get_state(),
                      "env_rng": env.unwrapped.rng_state(),
                      "eval_env_rng": None if eval_env is None else eval_env.unwrapped.rng_state(),
                      "sweep_scores": sweep_scores, "chosen_skill": chosen_skill}, ckpt_path)
@@ -699,6 +699,9 @@ def main(args: Args) -> dict:
     # Evaluation uses its own random streams, so that evaluating never changes training
     rng_eval = np.random.default_rng(args.seed + 1)
     gen_eval = torch.Generator(device=device).manual_seed(args.seed + 1)
+    if checkpoint is not None:
+        rng_eval.bit_generator.state = checkpoint["rng_eval"]
+        gen_eval.set_state(checkpoint["gen_eval"])
     sums: dict[str, torch.Tensor] = {}
     n_updates, log_every = 0, 1000
     intrinsic = args.mode == "pretrain"

@@ -1,4 +1,4 @@
-"""The square_a runs behind HUSD's maze defaults: network size, lambda, the MMD's embedding spaces.
+"""The square_a runs behind HUSD's maze defaults: lambda and the MMD's embedding spaces.
 
     python husd_maze_choices.py            # run what is missing (2 at a time), then write the table
     python husd_maze_choices.py --report   # only rebuild the table from finished runs
@@ -30,7 +30,6 @@ CONFIGS: dict[str, tuple[list[str], str]] = {
     "space_key": (["--mmd-space", "key"], "MMD on the CPC key pred_net(g(s), g(s'))"),
     "skill_embedding": (["--mmd-skill-space", "embedding"], "skill kernel on the learned skill embedding"),
     "lambda30": (["--mmd-lambda", "30"], "larger lambda"),
-    "default_seed2": (["--seed", "2"], "the defaults, another seed"),
 }
 
 
