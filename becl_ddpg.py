@@ -47,7 +47,8 @@ class Args:
     cuda: bool = True
     """if toggled, cuda will be used when available"""
     threads: int = 0
-    """torch CPU threads (0: torch's default)"""
+    """torch CPU threads (0: one on the maze, whose small networks gain nothing from more and slow down
+    badly when threads outnumber free cores; torch's default on URLB)"""
     track: bool = False
     """if toggled, this experiment will be tracked with Weights and Biases"""
     wandb_project_name: str = "husd"
@@ -596,8 +597,8 @@ def main(args: Args) -> dict:
     random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
-    if args.threads > 0:
-        torch.set_num_threads(args.threads)
+    if args.threads > 0 or args.is_maze:
+        torch.set_num_threads(args.threads or 1)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
     rng = np.random.default_rng(args.seed)
     gen = torch.Generator(device=device).manual_seed(args.seed)
