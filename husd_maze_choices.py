@@ -58,11 +58,13 @@ def report() -> None:
         for f in ("metrics.json", "trajectories.npz", "skills.png", "config.json"):
             (OUT / name).mkdir(exist_ok=True)
             shutil.copy2(RUNS / name / f, OUT / name / f)
-        table.append(f"| {name} | `{' '.join(flags)}` | {what} | {m['coverage_0.5']:.2f} | {m['coverage_0.1']:.2f} | "
+        shown = " ".join(flags) or "(none)"
+        table.append(f"| {name} | `{shown}` | {what} | {m['coverage_0.5']:.2f} | {m['coverage_0.1']:.2f} | "
                      f"{m['final_state_accuracy']:.2f} | {m['trajectory_accuracy']:.2f} | {m['time_s'] / 60:.1f} |")
     (OUT / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
-    text = "\n".join(["HUSD on square_a, 125,000 frames, 20 sampled trajectories per skill, chance accuracy 0.10. "
-                      "Two runs shared the 2 cores (1 thread each), so the minutes are those of a shared machine.",
+    text = "\n".join(["HUSD on square_a, seed 1, 125,000 frames, 20 sampled trajectories per skill, chance accuracy "
+                      "0.10. These runs shared the 2 cores with 1 to 3 other runs (1 thread each): the minutes are "
+                      "those of a busy machine, not of a run alone.",
                       "", *table])
     (OUT / "table.md").write_text(text + "\n")
     print(text)
