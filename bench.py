@@ -36,14 +36,26 @@ def interleaved_medians(fns: dict[str, Callable[[], object]], reps: int, warmup:
     return {name: statistics.median(ts) for name, ts in times.items()}
 
 
+def matmul_gflops(reps: int = 20) -> float:
+    """The machine's speed right now: float32 1024^3 matrix products per second, in GFLOP/s. This
+    shared machine's speed drifts (2x within one session was seen), so every table carries it."""
+    a, b = torch.randn(1024, 1024), torch.randn(1024, 1024)
+    med = interleaved_medians({"mm": lambda: a @ b}, reps)["mm"]
+    return 2 * 1024**3 / med / 1e9
+
+
 def machine_info() -> dict:
     return {"python": platform.python_version(), "torch": torch.__version__, "numpy": np.__version__,
-            "cpu": platform.processor() or platform.machine(), "threads": torch.get_num_threads()}
+            "cpu": platform.processor() or platform.machine(), "threads": torch.get_num_threads(),
+            "matmul_gflops": round(matmul_gflops(), 1)}
 
 
 def write(section: str, payload: dict, table: str) -> None:
     OUT_DIR.mkdir(parents=True, exist_ok=True)
-    payload = {"section": section, "machine": machine_info(), **payload}
+    info = machine_info()
+    payload = {"section": section, "machine": info, **payload}
+    table += (f"\n\nMachine speed during this section: {info['matmul_gflops']} GFLOP/s (float32 1024^3 matmul, "
+              f"{info['threads']} threads).")
     (OUT_DIR / f"{section}.json").write_text(json.dumps(payload, indent=2) + "\n")
     (OUT_DIR / f"{section}.md").write_text(table + "\n")
     print(table)
