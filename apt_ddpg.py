@@ -534,15 +534,15 @@ def maze_rollouts(agent: Agent, args: Args, skills: np.ndarray, num: int, explor
     return out.reshape(K, num, T + 1, 2)
 
 
-def maze_report(agent: Agent, args: Args, run_dir: Path, seed: int) -> dict:
+def maze_report(agent: Agent, args: Args, run_dir: Path) -> dict:
     """The end of a maze run: sampled and deterministic trajectories, the skills picture, the metrics."""
-    gen = torch.Generator(device=agent.device).manual_seed(seed + 12345)
+    gen = torch.Generator(device=agent.device).manual_seed(args.seed + 12345)
     skills = np.zeros((10, 0), dtype=np.float32)  # no skills: 10 groups of rollouts of the same policy
     sampled = maze_rollouts(agent, args, skills, args.num_eval_trajectories, True, gen)
     det = maze_rollouts(agent, args, skills, 1, False, gen)
     maze_env.save_trajectories(run_dir / "trajectories.npz", sampled, skills, positions_det=det, layout=args.env_id,
                                method=args.exp_name, seed=args.seed, frames=args.num_train_frames)
-    disc = maze_env.skill_discriminability(sampled, skills, seed=seed)
+    disc = maze_env.skill_discriminability(sampled, skills, seed=args.seed)
     metrics = {"coverage_0.5": maze_env.coverage(sampled, args.env_id, 0.5),
                "coverage_0.1": maze_env.coverage(sampled, args.env_id, 0.1),
                "final_state_accuracy": disc["final_state_accuracy"],
@@ -776,7 +776,7 @@ def main(args: Args) -> dict:
     if args.mode == "pretrain":
         save_snapshot(step)
     if args.is_maze:
-        result.update(maze_report(agent, args, run_dir, args.seed))
+        result.update(maze_report(agent, args, run_dir))
         print(f"coverage (bins 0.5 / 0.1): {result['coverage_0.5']:.3f} / {result['coverage_0.1']:.3f}; skill accuracy "
               f"from final states {result['final_state_accuracy']:.3f}, from trajectories "
               f"{result['trajectory_accuracy']:.3f} (chance {result['chance']:.3f}); picture: {run_dir / 'skills.png'}")

@@ -541,18 +541,15 @@ def maze_rollouts(agent: Agent, args: Args, skills: np.ndarray, num: int, explor
     return out.reshape(K, num, T + 1, 2)
 
 
-def maze_report(agent: Agent, args: Args, run_dir: Path, seed: int) -> dict:
+def maze_report(agent: Agent, args: Args, run_dir: Path) -> dict:
     """The end of a maze run: sampled and deterministic trajectories, the skills picture, the metrics."""
-    gen = torch.Generator(device=agent.device).manual_seed(seed + 12345)
-    if args.skill_type == "onehot":
-        skills = np.eye(args.skill_dim, dtype=np.float32)
-    else:
-        skills = np.random.default_rng(seed + 12345).uniform(0, 1, (10, args.skill_dim)).astype(np.float32)
+    gen = torch.Generator(device=agent.device).manual_seed(args.seed + 12345)
+    skills = np.eye(args.skill_dim, dtype=np.float32)
     sampled = maze_rollouts(agent, args, skills, args.num_eval_trajectories, True, gen)
     det = maze_rollouts(agent, args, skills, 1, False, gen)
     maze_env.save_trajectories(run_dir / "trajectories.npz", sampled, skills, positions_det=det, layout=args.env_id,
                                method=args.exp_name, seed=args.seed, frames=args.num_train_frames)
-    disc = maze_env.skill_discriminability(sampled, skills, seed=seed)
+    disc = maze_env.skill_discriminability(sampled, skills, seed=args.seed)
     metrics = {"coverage_0.5": maze_env.coverage(sampled, args.env_id, 0.5),
                "coverage_0.1": maze_env.coverage(sampled, args.env_id, 0.1),
                "final_state_accuracy": disc["final_state_accuracy"],
@@ -749,8 +746,9 @@ def main(args: Args) -> dict:
         # update
         if step >= args.num_seed_frames and step % args.update_every_steps == 0 and rb.num_valid() > 0:
             b = to_torch(rb.sample(args.batch_size, rng), device)
-            fresh = [to_torch(rb.sample(args.batch_size, rng), device) for _ in range(args.contrastive_steps)]
-            m = agent.update(b, gen, intrinsic, fresh if intrinsic else None)
+            fresh = [to_torch(rb.sample(args.batch_size, rng), device) for _ in range(args.contrastive_steps)
+                     ] if intrinsic else None
+            m = agent.update(b, gen, intrinsic, fresh)
             for k, v in m.items():
                 sums[k] = sums[k] + v if k in sums else v.clone()
             n_updates += 1
@@ -787,7 +785,7 @@ def main(args: Args) -> dict:
     if args.mode == "pretrain":
         save_snapshot(step)
     if args.is_maze:
-        result.update(maze_report(agent, args, run_dir, args.seed))
+        result.update(maze_report(agent, args, run_dir))
         print(f"coverage (bins 0.5 / 0.1): {result['coverage_0.5']:.3f} / {result['coverage_0.1']:.3f}; skill accuracy "
               f"from final states {result['final_state_accuracy']:.3f}, from trajectories "
               f"{result['trajectory_accuracy']:.3f} (chance {result['chance']:.3f}); picture: {run_dir / 'skills.png'}")

@@ -11,6 +11,7 @@ import json
 import platform
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -261,8 +262,6 @@ def bench_agents(reps: int = 15) -> None:
     loops = {}
     for script in scripts:
         mod = importlib.import_module(script)
-        import tempfile
-
         for size, kw in {"maze": {"env_id": "square_a", "num_train_frames": 4000, "num_seed_frames": 2000},
                          "urlb": {"env_id": "walker", "num_train_frames": 1100, "num_seed_frames": 1000,
                                   "eval_every_frames": 10**9, "buffer_size": 5000}}.items():

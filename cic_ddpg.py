@@ -259,10 +259,9 @@ class CIC(nn.Module):
         self.apply(weight_init)
 
     def forward(self, obs, next_obs, skill):
-        gs, gn = self.state_net(obs), self.state_net(next_obs)
-        query = self.skill_net(skill)
-        key = self.pred_net(torch.cat([gs, gn], 1))
-        return query, key, gn
+        """CPC query skill_net(z) and key pred_net(g(s), g(s'))."""
+        key = self.pred_net(torch.cat([self.state_net(obs), self.state_net(next_obs)], 1))
+        return self.skill_net(skill), key
 
 
 def cpc_loss(query: torch.Tensor, key: torch.Tensor, temperature: float) -> torch.Tensor:
@@ -442,7 +441,7 @@ class Agent:
         return (explore(mu, self.args.stddev, gen) if explore_ else mu)[0].cpu().numpy()
 
     def update_representation(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
-        query, key, _ = self.cic(b["obs"], b["next_obs"], b["skill"])
+        query, key = self.cic(b["obs"], b["next_obs"], b["skill"])
         loss = cpc_loss(query, key, self.args.cpc_temperature)
         self.cic_opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -549,18 +548,18 @@ def maze_rollouts(agent: Agent, args: Args, skills: np.ndarray, num: int, explor
     return out.reshape(K, num, T + 1, 2)
 
 
-def maze_report(agent: Agent, args: Args, run_dir: Path, seed: int) -> dict:
+def maze_report(agent: Agent, args: Args, run_dir: Path) -> dict:
     """The end of a maze run: sampled and deterministic trajectories, the skills picture, the metrics."""
-    gen = torch.Generator(device=agent.device).manual_seed(seed + 12345)
+    gen = torch.Generator(device=agent.device).manual_seed(args.seed + 12345)
     if args.skill_type == "onehot":
         skills = np.eye(args.skill_dim, dtype=np.float32)
     else:
-        skills = np.random.default_rng(seed + 12345).uniform(0, 1, (10, args.skill_dim)).astype(np.float32)
+        skills = np.random.default_rng(args.seed + 12345).uniform(0, 1, (10, args.skill_dim)).astype(np.float32)
     sampled = maze_rollouts(agent, args, skills, args.num_eval_trajectories, True, gen)
     det = maze_rollouts(agent, args, skills, 1, False, gen)
     maze_env.save_trajectories(run_dir / "trajectories.npz", sampled, skills, positions_det=det, layout=args.env_id,
                                method=args.exp_name, seed=args.seed, frames=args.num_train_frames)
-    disc = maze_env.skill_discriminability(sampled, skills, seed=seed)
+    disc = maze_env.skill_discriminability(sampled, skills, seed=args.seed)
     metrics = {"coverage_0.5": maze_env.coverage(sampled, args.env_id, 0.5),
                "coverage_0.1": maze_env.coverage(sampled, args.env_id, 0.1),
                "final_state_accuracy": disc["final_state_accuracy"],
@@ -794,7 +793,7 @@ def main(args: Args) -> dict:
     if args.mode == "pretrain":
         save_snapshot(step)
     if args.is_maze:
-        result.update(maze_report(agent, args, run_dir, args.seed))
+        result.update(maze_report(agent, args, run_dir))
         print(f"coverage (bins 0.5 / 0.1): {result['coverage_0.5']:.3f} / {result['coverage_0.1']:.3f}; skill accuracy "
               f"from final states {result['final_state_accuracy']:.3f}, from trajectories "
               f"{result['trajectory_accuracy']:.3f} (chance {result['chance']:.3f}); picture: {run_dir / 'skills.png'}")

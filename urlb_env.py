@@ -57,9 +57,6 @@ EXPERT_SCORES: dict[str, dict[str, float]] = {
              "jaco_reach_top_right": 223},
 }
 """Expert returns that normalise finetuning scores, by table."""
-EPISODE_STEPS = {"walker": 1000, "quadruped": 1000, "jaco": 250}
-OBS_DIMS = {"walker": 24, "quadruped": 78, "jaco": 55}
-ACT_DIMS = {"walker": 6, "quadruped": 12, "jaco": 9}
 
 WALKER_SPIN_SPEED = 5.0
 """walker_flip: angular momentum (about y) at which the flip term saturates."""
