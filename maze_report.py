@@ -1,0 +1,406 @@
+"""The paper's maze study (Sec. 4.1, Fig. 2-4 and the lambda ablation of Fig. 8), with numbers.
+
+    python maze_report.py --launch          # run what is missing (2 at a time), then write figures and tables
+    python maze_report.py                   # rebuild figures and tables from the committed trajectories
+    python maze_report.py --runs-from DIR   # ... from the trajectory files under DIR instead
+
+The study: HUSD, CIC, BeCL and APT on square_a and square_tree (10 skills; APT has no skills, its 10
+"skills" are 10 groups of 20 rollouts of the same policy), HUSD and CIC on square_tree with 30 skills,
+and HUSD's lambda in {0, 10, 1e2, 1e3, 1e4, 1e5} on square_a; 3 seeds (0, 1, 2) each, the paper's budget
+(2,500 episodes x 50 steps), every script with its default maze settings. Each run is
+`runs/maze/<maze>/<method>/seed<k>/`; a finished run (done.json) is skipped, an interrupted one is
+resumed from its checkpoint, and a failed one (its exit code and log tail in failed.json) is skipped
+until `--retry-failed`. So the same command can be repeated after any interruption. `--seeds 0` or
+`--part core|tree30|lambda` launches a subset; the order is seed by seed so that the first seed of every
+panel finishes first.
+
+Every number comes from the sampled trajectories (exploration noise on) that each run writes, copied to
+`results/maze/<maze>/<method>/seed<k>/trajectories.npz` (lambda = 10 is the `husd` run itself):
+coverage of all states and of final states (bins 0.5 and 0.1), 1-NN skill accuracy from final states
+and from whole trajectories, a lower bound on I(final state; skill) in nats, and the MMD-Agg test of
+independence between final states and skills. Means and standard errors over seeds, a uniform
+random-policy row, `tables.md` and `summary.json`, and the figures, go to `results/maze/`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.special import logsumexp
+
+import maze_env
+import mmd
+
+ROOT = Path(__file__).resolve().parent
+RUNS = ROOT / "runs" / "maze"
+OUT = ROOT / "results" / "maze"
+SCRIPTS = {"husd": "husd_ddpg.py", "cic": "cic_ddpg.py", "becl": "becl_ddpg.py", "apt": "apt_ddpg.py"}
+MAZES = ("square_a", "square_tree")
+LAMBDAS = (0, 10, 100, 1000, 10000, 100000)
+DEFAULT_LAMBDA = 10  # husd_ddpg.py's default: the ablation's lambda = 10 row is the `husd` run
+PAPER_FRAMES = 125_000
+PARTS = ("core", "tree30", "lambda")
+
+
+@dataclass(frozen=True)
+class Run:
+    maze: str
+    method: str
+    seed: int
+    flags: tuple[str, ...] = ()
+
+    @property
+    def script(self) -> str:
+        return SCRIPTS[self.method.split("_")[0]]
+
+    @property
+    def rel(self) -> Path:
+        return Path(self.maze) / self.method / f"seed{self.seed}"
+
+
+def study_runs(seeds: list[int], parts: tuple[str, ...] = PARTS) -> list[Run]:
+    """Every run of the study, seed by seed (all panels of seed 0 first)."""
+    runs = []
+    for seed in seeds:
+        if "core" in parts:
+            runs += [Run(maze, method, seed) for maze in MAZES for method in SCRIPTS]
+        if "lambda" in parts:
+            runs += [Run("square_a", f"husd_lambda{lam}", seed, ("--mmd-lambda", str(lam)))
+                     for lam in LAMBDAS if lam != DEFAULT_LAMBDA]
+        if "tree30" in parts:
+            runs += [Run("square_tree", f"{m}_30skills", seed, ("--skill-dim", "30")) for m in ("husd", "cic")]
+    return runs
+
+
+# ---------------------------------------------------------------------------------------------
+# Launching
+# ---------------------------------------------------------------------------------------------
+def launch(run: Run, runs_dir: Path, out_dir: Path, retry_failed: bool, extra: tuple[str, ...]) -> str:
+    """Run (or resume) one training run; returns 'done', 'skipped' or 'failed'."""
+    run_dir = runs_dir / run.rel
+    failed = run_dir / "failed.json"
+    if (run_dir / "done.json").exists():
+        collect(run, runs_dir, out_dir)
+        return "skipped"
+    if failed.exists() and not retry_failed:
+        return "failed"
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    failed.unlink(missing_ok=True)
+    cmd = [sys.executable, str(ROOT / run.script), "--env-id", run.maze, "--seed", str(run.seed),
+           "--run-dir", str(run_dir), "--threads", "1", "--no-progress", "--resume", "--checkpoint-every", "25000",
+           *run.flags, *extra]
+    log_path = run_dir.parent / f"seed{run.seed}.log"
+    print(f"start {run.rel}: {' '.join(cmd[1:])}", flush=True)
+    with log_path.open("a") as log:
+        rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT).returncode
+    if rc != 0:
+        tail = log_path.read_text().splitlines()[-15:]
+        run_dir.mkdir(parents=True, exist_ok=True)
+        failed.write_text(json.dumps({"returncode": rc, "command": cmd, "log_tail": tail}, indent=2) + "\n")
+        print(f"FAILED {run.rel} (exit {rc}); see {log_path}", flush=True)
+        return "failed"
+    collect(run, runs_dir, out_dir)
+    print(f"done {run.rel}", flush=True)
+    return "done"
+
+
+def collect(run: Run, runs_dir: Path, out_dir: Path) -> None:
+    """Copy a finished run's trajectories, metrics, picture and config into the results tree."""
+    src, dst = runs_dir / run.rel, out_dir / run.rel
+    if src.resolve() == dst.resolve():
+        return
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in ("trajectories.npz", "metrics.json", "skills.png", "config.json", "done.json"):
+        if (src / name).exists():
+            shutil.copy2(src / name, dst / name)
+
+
+# ---------------------------------------------------------------------------------------------
+# Metrics
+# ---------------------------------------------------------------------------------------------
+def split_masks(K: int, M: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Two complementary (K, M) masks over trajectory indices, the same indices for every skill."""
+    perm = np.random.default_rng(seed).permutation(M)
+    a = np.zeros((K, M), dtype=bool)
+    a[:, perm[: M // 2]] = True
+    return a, ~a
+
+
+def kde_log_posterior(train: np.ndarray, test: np.ndarray, h: float, loo: bool = False) -> np.ndarray:
+    """log q(k | x) for every test point x and skill k, q the Bayes posterior (uniform prior) of one
+    Gaussian kernel density per skill fitted on train (K, m, d); test (n, d) -> (n, K). With `loo`, test
+    is train flattened and each point leaves itself out of its own skill's density."""
+    K, m, d = train.shape
+    d2 = ((test[:, None, None, :] - train[None]) ** 2).sum(-1)  # (n, K, m)
+    logk = -d2 / (2 * h * h)
+    if loo:
+        n_idx = np.arange(K * m)
+        logk[n_idx, n_idx // m, n_idx % m] = -np.inf
+    counts = m - 1 if loo else m
+    log_dens = logsumexp(logk, axis=2) - math.log(counts) - d / 2 * math.log(2 * math.pi * h * h)
+    return log_dens - logsumexp(log_dens, axis=1, keepdims=True)
+
+
+def mutual_information_bound(final: np.ndarray, seed: int,
+                             bandwidths: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6)) -> float:
+    """Barber-Agakov lower bound on I(final state; skill) in nats: log K + E log q(z | s), with q the
+    posterior of per-skill kernel density estimates (bandwidth chosen by leave-one-out likelihood on the
+    training half), evaluated on held-out trajectories, 2-fold over trajectory indices and averaged. At
+    most log K; close to 0 when final states say nothing about the skill; it can fall below 0 when q is
+    badly calibrated on new data (a bound of no use, not a negative information)."""
+    x = np.asarray(final, dtype=np.float64)
+    K, M = x.shape[:2]
+    if M < 4:
+        raise ValueError(f"the information bound needs >= 4 trajectories per skill, got {M}")
+    values = []
+    a, b = split_masks(K, M, seed)
+    for train_mask, test_mask in ((a, b), (b, a)):
+        tr = x[train_mask].reshape(K, -1, x.shape[-1])
+        te = x[test_mask].reshape(K, -1, x.shape[-1])
+        labels_tr = np.repeat(np.arange(K), tr.shape[1])
+        loo = [kde_log_posterior(tr, tr.reshape(-1, x.shape[-1]), h, loo=True)[np.arange(len(labels_tr)), labels_tr]
+               .mean() for h in bandwidths]
+        h = bandwidths[int(np.argmax(loo))]
+        labels_te = np.repeat(np.arange(K), te.shape[1])
+        values.append(math.log(K) + kde_log_posterior(tr, te.reshape(-1, x.shape[-1]), h)[np.arange(len(labels_te)),
+                                                                                          labels_te].mean())
+    return float(np.mean(values))
+
+
+def independence_test(final: np.ndarray, layout: str, seed: int) -> dict[str, float]:
+    """MMD-Agg test of independence between final state and skill: the (state, one-hot skill) pairs of
+    half of the trajectories against the pairs of the other half with their skills shuffled (a sample
+    of the product of the marginals). States are scaled to [0, 1] by the maze bounds; the bandwidths are
+    the HUSD reward's. Returns the largest of the per-bandwidth incomplete MMD^2 statistics, the smallest
+    p-value and whether the aggregated test rejects independence at level 0.05."""
+    x = np.asarray(final, dtype=np.float64)
+    K, M = x.shape[:2]
+    bounds = maze_env.get_layout(layout).bounds
+    s = (x - bounds[:, 0]) / (bounds[:, 1] - bounds[:, 0])
+    onehot = np.broadcast_to(np.eye(K)[:, None, :], (K, M, K))
+    a, b = split_masks(K, M, seed)
+    rng = np.random.default_rng(seed + 1)
+    joint = np.concatenate([s[a], onehot[a]], 1)
+    product = np.concatenate([s[b], onehot[b][rng.permutation(int(b.sum()))]], 1)
+    order = rng.permutation(len(joint))  # the incomplete design pairs neighbours: do not pair by skill
+    res = mmd.mmd_agg_test(torch.as_tensor(joint[order]), torch.as_tensor(product[order]),
+                           torch.linspace(0.1, 1.0, 5, dtype=torch.float64), R=len(joint) - 1,
+                           generator=torch.Generator().manual_seed(seed))
+    return {"mmd_statistic": float(res.statistic.max()), "mmd_p_value": float(res.p_value.min()),
+            "mmd_reject": bool(res.reject)}
+
+
+def trajectory_metrics(positions: np.ndarray, layout: str, seed: int) -> dict[str, float]:
+    """Every number of the study for one set of sampled trajectories (K, M, T+1, 2)."""
+    final = positions[:, :, -1]
+    disc = maze_env.skill_discriminability(positions, seed=seed)
+    return {"coverage_all_0.5": maze_env.coverage(positions, layout, 0.5),
+            "coverage_all_0.1": maze_env.coverage(positions, layout, 0.1),
+            "coverage_final_0.5": maze_env.coverage(final, layout, 0.5),
+            "coverage_final_0.1": maze_env.coverage(final, layout, 0.1),
+            "final_state_accuracy": disc["final_state_accuracy"], "trajectory_accuracy": disc["trajectory_accuracy"],
+            "mi_final_nats": mutual_information_bound(final, seed), **independence_test(final, layout, seed)}
+
+
+COLUMNS = [("coverage_all_0.5", "cov. all 0.5"), ("coverage_all_0.1", "cov. all 0.1"),
+           ("coverage_final_0.5", "cov. final 0.5"), ("coverage_final_0.1", "cov. final 0.1"),
+           ("final_state_accuracy", "acc. final"), ("trajectory_accuracy", "acc. traj."),
+           ("mi_final_nats", "I(final; z) nats"), ("mmd_statistic", "MMD-Agg stat.")]
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading runs and aggregating
+# ---------------------------------------------------------------------------------------------
+def read_runs(src: Path) -> dict[tuple[str, str], dict[int, dict]]:
+    """{(maze, method): {seed: {"positions", "skills", "meta"}}} for every src/<maze>/<method>/seed<k>/
+    trajectories.npz (a run writes it when it finishes, atomically)."""
+    found: dict[tuple[str, str], dict[int, dict]] = {}
+    for path in sorted(src.glob("*/*/seed*/trajectories.npz")):
+        maze, method, seed_dir = path.parts[-4:-1]
+        if maze not in maze_env.LAYOUTS:
+            raise ValueError(f"{path}: {maze!r} is not a maze layout; allowed: {', '.join(maze_env.LAYOUTS)}")
+        try:
+            seed = int(seed_dir.removeprefix("seed"))
+        except ValueError:
+            raise ValueError(f"{path}: the folder must be named seed<k>, got {seed_dir!r}") from None
+        data = maze_env.load_trajectories(path)
+        if data["meta"].get("layout", maze) != maze:
+            raise ValueError(f"{path} holds trajectories of {data['meta']['layout']!r}, not of {maze!r}")
+        found.setdefault((maze, method), {})[seed] = data
+    return found
+
+
+def mean_se(values: list[float]) -> tuple[float, float]:
+    v = np.asarray(values, dtype=np.float64)
+    return float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan")
+
+
+def aggregate(per_seed: dict[int, dict]) -> dict:
+    out = {"seeds": sorted(per_seed), "n": len(per_seed)}
+    for key, _ in COLUMNS:
+        out[key] = mean_se([m[key] for m in per_seed.values()])
+    out["mmd_rejections"] = int(sum(m["mmd_reject"] for m in per_seed.values()))
+    return out
+
+
+def random_policy(maze: str, K: int, M: int, T: int, seeds: list[int]) -> dict[int, dict]:
+    """The uniform-random-action row: K groups of M random walks of T steps from the start."""
+    return {s: trajectory_metrics(maze_env.random_walk(maze, K * M, T, seed=s).reshape(K, M, T + 1, 2), maze, s)
+            for s in seeds}
+
+
+def fmt(ms: tuple[float, float]) -> str:
+    m, se = ms
+    return f"{m:.2f}" if math.isnan(se) else f"{m:.2f} ± {se:.2f}"
+
+
+def table(title: str, rows: dict[str, dict]) -> list[str]:
+    head = "| method | seeds | frames | " + " | ".join(c for _, c in COLUMNS) + " | MMD-Agg rejects |"
+    lines = [f"### {title}", "", head, "|" + "---|" * (len(COLUMNS) + 4)]
+    for name, r in rows.items():
+        cells = " | ".join(fmt(r[k]) for k, _ in COLUMNS)
+        lines.append(f"| {name} | {r['n']} | {r['frames']} | {cells} | {r['mmd_rejections']}/{r['n']} |")
+    return [*lines, ""]
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+# ---------------------------------------------------------------------------------------------
+def figure(panels: list[tuple[str, str, dict | None]], ncols: int, path: Path, seed: int) -> None:
+    """One panel per (title, maze, trajectory data of seed `seed`), the paper's style."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    nrows = math.ceil(len(panels) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 3.4 * nrows), squeeze=False)
+    for ax, (title, maze, data) in zip(axes.flat, panels, strict=False):
+        if data is None:
+            ax.set_axis_off()
+            ax.set_title(f"{title}\n(seed {seed} not run)", fontsize=9)
+            continue
+        maze_env.plot_trajectories(data["positions"], data["skills"], maze, ax=ax)
+        ax.set_title(title, fontsize=9)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_axis_off()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# Report
+# ---------------------------------------------------------------------------------------------
+def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
+    """Figures, tables.md and summary.json under `out` from the trajectory files under `src`."""
+    runs = read_runs(src)
+    if not runs:
+        raise FileNotFoundError(f"no finished runs under {src} (expected <maze>/<method>/seed<k>/trajectories.npz)")
+    out.mkdir(parents=True, exist_ok=True)
+    if src.resolve() != out.resolve():
+        for (maze, method), seeds in runs.items():
+            for seed in seeds:
+                collect(Run(maze, method, seed), src, out)
+    summary: dict = {"per_seed": {}, "aggregate": {}}
+    lines = ["# Maze study", "",
+             "Generated by `python maze_report.py` from the sampled trajectories (exploration noise on, 20 per "
+             "skill) of each run; mean ± standard error over seeds. Coverage: fraction of free-space bins "
+             "visited (bin side 0.5 or 0.1) by all states or by final states only. Accuracy: held-out 1-NN "
+             "skill classification (chance 1/K). I(final; z): Barber-Agakov lower bound with a kernel-density "
+             "posterior, held out (at most ln K = 2.30 nats for 10 skills, 3.40 for 30). MMD-Agg: largest "
+             "per-bandwidth MMD^2 between (final state, skill) pairs and pairs with shuffled skills; "
+             "'rejects' counts the seeds where the test rejects independence at level 0.05.", ""]
+    for (maze, method), seeds in sorted(runs.items()):
+        metrics = {s: trajectory_metrics(d["positions"].astype(np.float64), maze, s) for s, d in seeds.items()}
+        frames = sorted({d["meta"].get("frames") for d in seeds.values()}, key=str)
+        agg = {**aggregate(metrics), "frames": ", ".join(map(str, frames)),
+               "reduced_budget": frames != [PAPER_FRAMES]}
+        summary["per_seed"][f"{maze}/{method}"] = metrics
+        summary["aggregate"][f"{maze}/{method}"] = agg
+    for maze in MAZES:
+        for K, suffix, methods in ((10, "", list(SCRIPTS)), (30, "_30skills", ["husd", "cic"])):
+            rows = {m + suffix: summary["aggregate"][f"{maze}/{m}{suffix}"] for m in methods
+                    if f"{maze}/{m}{suffix}" in summary["aggregate"]}
+            if not rows:
+                continue
+            shape = next(iter(runs[(maze, next(iter(rows)))].values()))["positions"].shape
+            n_seeds = max(r["n"] for r in rows.values())
+            rnd = random_policy(maze, K, shape[1], shape[2] - 1, list(range(max(n_seeds, 1))))
+            rows["random policy"] = {**aggregate(rnd), "frames": "-"}
+            summary["aggregate"][f"{maze}/random{suffix}"] = rows["random policy"]
+            lines += table(f"{maze}, {K} skills", rows)
+    lam_rows = {}
+    for lam in LAMBDAS:
+        key = "square_a/husd" if lam == DEFAULT_LAMBDA else f"square_a/husd_lambda{lam}"
+        if key in summary["aggregate"]:
+            lam_rows[f"lambda = {lam:g}" + (" (husd)" if lam == DEFAULT_LAMBDA else "")] = summary["aggregate"][key]
+    if lam_rows:
+        lines += table("HUSD's lambda on square_a", lam_rows)
+    reduced = sorted(k for k, a in summary["aggregate"].items() if a.get("reduced_budget"))
+    if reduced:
+        lines += [f"Reduced budget (not the paper's {PAPER_FRAMES:,} frames): {', '.join(reduced)}.", ""]
+    (out / "tables.md").write_text("\n".join(lines))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+
+    def seed_data(maze: str, method: str) -> dict | None:
+        return runs.get((maze, method), {}).get(figure_seed)
+
+    figure([(f"{m.upper()}, {maze}", maze, seed_data(maze, m)) for maze in MAZES for m in SCRIPTS], len(SCRIPTS),
+           out / "figure_methods.png", figure_seed)
+    figure([(f"{m.upper()}, 30 skills", "square_tree", seed_data("square_tree", f"{m}_30skills"))
+            for m in ("husd", "cic")], 2, out / "figure_30skills.png", figure_seed)
+    figure([(f"lambda = {lam:g}", "square_a", seed_data("square_a", "husd" if lam == DEFAULT_LAMBDA
+                                                         else f"husd_lambda{lam}")) for lam in LAMBDAS],
+           len(LAMBDAS), out / "figure_lambda.png", figure_seed)
+    print("\n".join(lines))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--launch", action="store_true", help="train the missing runs first (skip done, resume the rest)")
+    p.add_argument("--runs-from", type=Path, default=None,
+                   help="read trajectories from DIR/<maze>/<method>/seed<k>/ (default: results/maze, the committed "
+                        "copies; with --launch: runs/maze)")
+    p.add_argument("--runs-dir", type=Path, default=RUNS, help="where --launch puts the run folders")
+    p.add_argument("--out", type=Path, default=OUT, help="figures, tables and copied trajectories")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--part", choices=PARTS, nargs="+", default=list(PARTS))
+    p.add_argument("--workers", type=int, default=2, help="runs at a time (1 torch thread each)")
+    p.add_argument("--retry-failed", action="store_true", help="rerun runs that failed before")
+    p.add_argument("--num-train-frames", type=int, default=None,
+                   help="reduced budget for a quick check (the study uses the scripts' default, 125,000)")
+    a = p.parse_args(argv)
+    if a.workers < 1:
+        p.error(f"--workers must be >= 1, got {a.workers}")
+    if any(s < 0 for s in a.seeds):
+        p.error(f"--seeds must be non-negative, got {a.seeds}")
+    if a.launch:
+        extra = () if a.num_train_frames is None else ("--num-train-frames", str(a.num_train_frames))
+        todo = study_runs(a.seeds, tuple(a.part))
+        with ThreadPoolExecutor(max_workers=a.workers) as pool:
+            status = list(pool.map(lambda r: launch(r, a.runs_dir, a.out, a.retry_failed, extra), todo))
+        failed = [str(r.rel) for r, s in zip(todo, status, strict=True) if s == "failed"]
+        print(f"{len(todo)} runs: {status.count('done')} trained, {status.count('skipped')} already done, "
+              f"{len(failed)} failed {failed if failed else ''}")
+    src = a.runs_from or a.out
+    try:
+        report(src, a.out)
+    except (FileNotFoundError, ValueError) as e:
+        sys.exit(f"error: {e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,318 @@
+"""The study and protocol tools: maze_report.py (metrics against brute force, the report end to end,
+skip / resume / failure of the launcher), urlb_report.py (rliable aggregates against direct formulas,
+every error path) and sweep.py (the grid, skipping, dependencies, a tiny sweep through submitit)."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.special import logsumexp
+from scipy.stats import trim_mean
+
+import maze_env
+import maze_report
+import sweep
+import urlb_env
+import urlb_report
+
+
+# ---------------------------------------------------------------------------------------------
+# maze_report.py
+# ---------------------------------------------------------------------------------------------
+def clustered(K=10, M=20, spread=0.05, seed=0, layout="square_a"):
+    """Trajectories whose final states sit in K well-separated free spots (one per skill)."""
+    rng = np.random.default_rng(seed)
+    lay = maze_env.get_layout(layout)
+    spots = maze_env.random_walk(layout, K, 200, seed=seed + 100)[:, -1]
+    tr = np.tile(lay.start, (K, M, 51, 1)).astype(np.float64)
+    tr[:, :, -1] = spots[:, None] + rng.normal(0, spread, (K, M, 2))
+    return tr
+
+
+def test_kde_log_posterior_matches_double_loop():
+    rng = np.random.default_rng(0)
+    train, test, h = rng.normal(size=(3, 4, 2)), rng.normal(size=(5, 2)), 0.7
+
+    def log_dens(x, pts):
+        return logsumexp([-np.sum((x - p) ** 2) / (2 * h * h) for p in pts]) - math.log(len(pts)) - \
+            math.log(2 * math.pi * h * h)
+
+    want = np.array([[log_dens(x, train[k]) for k in range(3)] for x in test])
+    want -= logsumexp(want, axis=1, keepdims=True)
+    np.testing.assert_allclose(maze_report.kde_log_posterior(train, test, h), want, atol=1e-10)
+    # leave-one-out: each training point is scored without itself
+    flat = train.reshape(-1, 2)
+    want_loo = np.array([[log_dens(x, np.delete(train[k], i % 4, 0) if k == i // 4 else train[k]) for k in range(3)]
+                         for i, x in enumerate(flat)])
+    # the leave-one-out densities of the point's own skill use m - 1 points, the others m
+    for i in range(len(flat)):
+        for k in range(3):
+            if k != i // 4:
+                want_loo[i, k] = log_dens(flat[i], train[k]) + math.log(4) - math.log(3)
+    want_loo -= logsumexp(want_loo, axis=1, keepdims=True)
+    np.testing.assert_allclose(maze_report.kde_log_posterior(train, flat, h, loo=True), want_loo, atol=1e-10)
+
+
+def test_information_bound_separated_and_independent():
+    sep = clustered()[:, :, -1]
+    assert maze_report.mutual_information_bound(sep, seed=0) > math.log(10) - 0.1
+    rng = np.random.default_rng(1)
+    same = rng.uniform(0, 3, (10, 20, 2))  # every skill ends anywhere: no information
+    assert abs(maze_report.mutual_information_bound(same, seed=0)) < 0.25
+    with pytest.raises(ValueError, match=">= 4 trajectories"):
+        maze_report.mutual_information_bound(sep[:, :3], seed=0)
+
+
+def test_independence_test_rejects_only_dependence():
+    dep = maze_report.independence_test(clustered()[:, :, -1], "square_a", seed=0)
+    assert dep["mmd_reject"] and dep["mmd_statistic"] > 0.05
+    walks = maze_env.random_walk("square_a", 200, 50, seed=3).reshape(10, 20, 51, 2)[:, :, -1]
+    ind = maze_report.independence_test(walks, "square_a", seed=0)
+    assert not ind["mmd_reject"] and abs(ind["mmd_statistic"]) < dep["mmd_statistic"] / 5
+
+
+def test_trajectory_metrics_final_coverage_definition():
+    tr = clustered(spread=0.0)
+    m = maze_report.trajectory_metrics(tr, "square_a", seed=0)
+    assert m["coverage_final_0.5"] == maze_env.coverage(tr[:, :, -1], "square_a", 0.5)
+    assert m["coverage_all_0.1"] == maze_env.coverage(tr, "square_a", 0.1)
+    assert m["final_state_accuracy"] == 1.0
+
+
+def write_run(root: Path, maze: str, method: str, seed: int, positions: np.ndarray, frames=125_000):
+    maze_env.save_trajectories(root / maze / method / f"seed{seed}" / "trajectories.npz", positions,
+                               np.eye(positions.shape[0]), layout=maze, frames=frames)
+
+
+def test_report_end_to_end(tmp_path):
+    src, out = tmp_path / "src", tmp_path / "out"
+    for s in (0, 1):
+        write_run(src, "square_a", "husd", s, clustered(seed=s))
+        write_run(src, "square_a", "cic", s, maze_env.random_walk("square_a", 200, 50, seed=s).reshape(10, 20, 51, 2))
+        write_run(src, "square_a", "husd_lambda100", s, clustered(seed=s + 5))
+    write_run(src, "square_tree", "husd_30skills", 0, clustered(K=30, layout="square_tree"), frames=2000)
+    summary = maze_report.report(src, out)
+    agg = summary["aggregate"]
+    assert agg["square_a/husd"]["n"] == 2 and agg["square_a/husd"]["final_state_accuracy"][0] == 1.0
+    assert agg["square_a/cic"]["final_state_accuracy"][0] < 0.4  # random walks: no skills
+    assert "square_a/random" in agg and "square_tree/random_30skills" in agg
+    assert agg["square_tree/husd_30skills"]["reduced_budget"]
+    text = (out / "tables.md").read_text()
+    assert "### square_a, 10 skills" in text and "lambda = 10 (husd)" in text and "lambda = 100 " in text
+    assert "Reduced budget" in text and "square_tree/husd_30skills" in text
+    for f in ("figure_methods.png", "figure_30skills.png", "figure_lambda.png", "summary.json"):
+        assert (out / f).stat().st_size > 0
+    assert (out / "square_a" / "husd" / "seed1" / "trajectories.npz").exists()  # copied beside the tables
+    # the standard error is that of the two seeds
+    per = summary["per_seed"]["square_a/cic"]
+    v = [per[0]["coverage_all_0.5"], per[1]["coverage_all_0.5"]]
+    assert agg["square_a/cic"]["coverage_all_0.5"][1] == pytest.approx(np.std(v, ddof=1) / math.sqrt(2))
+
+
+def test_report_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no finished runs"):
+        maze_report.report(tmp_path, tmp_path / "out")
+    write_run(tmp_path / "a", "nowhere", "husd", 0, clustered())
+    with pytest.raises(ValueError, match="not a maze layout"):
+        maze_report.report(tmp_path / "a", tmp_path / "out")
+    bad = tmp_path / "b" / "square_a" / "husd" / "seedX" / "trajectories.npz"
+    bad.parent.mkdir(parents=True)
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="seed<k>"):
+        maze_report.report(tmp_path / "b", tmp_path / "out")
+
+
+def test_study_grid():
+    runs = maze_report.study_runs([0, 1, 2])
+    assert len(runs) == 3 * (8 + 5 + 2)
+    names = {(r.maze, r.method) for r in runs}
+    assert ("square_a", "husd_lambda100000") in names and ("square_a", "husd_lambda10") not in names
+    assert ("square_tree", "cic_30skills") in names
+    assert [r.seed for r in runs[:15]] == [0] * 15  # seed 0 of every panel first
+    assert {r.script for r in runs} == set(maze_report.SCRIPTS.values())
+
+
+def test_launch_skips_resumes_and_records_failure(tmp_path):
+    runs_dir, out = tmp_path / "runs", tmp_path / "out"
+    tiny = ("--num-train-frames", "300", "--num-seed-frames", "100", "--batch-size", "32", "--hidden-dim", "16",
+            "--num-eval-trajectories", "4")
+    run = maze_report.Run("square_a", "cic", 0)
+    assert maze_report.launch(run, runs_dir, out, False, tiny) == "done"
+    assert (out / "square_a" / "cic" / "seed0" / "trajectories.npz").exists()
+    assert maze_report.launch(run, runs_dir, out, False, tiny) == "skipped"
+    broken = maze_report.Run("square_a", "husd", 0, ("--mmd-lambda", "-1"))
+    assert maze_report.launch(broken, runs_dir, out, False, tiny) == "failed"
+    info = json.loads((runs_dir / "square_a" / "husd" / "seed0" / "failed.json").read_text())
+    assert info["returncode"] != 0 and any("mmd-lambda" in line for line in info["log_tail"])
+    assert maze_report.launch(broken, runs_dir, out, False, tiny) == "failed"  # not retried by default
+    fixed = maze_report.Run("square_a", "husd", 0)
+    assert maze_report.launch(fixed, runs_dir, out, True, tiny) == "done"
+    assert not (runs_dir / "square_a" / "husd" / "seed0" / "failed.json").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# urlb_report.py
+# ---------------------------------------------------------------------------------------------
+def finetune_run(root: Path, method: str, task: str, seed: int, ret: float, frames=1000, last=None, header=None):
+    d = root / task / method / f"seed{seed}"
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({"exp_name": method, "env_id": task, "seed": seed, "mode": "finetune",
+                                               "num_train_frames": frames}))
+    header = header or "frame,episode_reward,normalized_score"
+    (d / "eval.csv").write_text(f"{header}\n{frames // 2},1.0,0.0\n{last or frames},{ret},0.0\n")
+    return d
+
+
+def grid(root: Path, methods=("husd_ddpg", "cic_ddpg"), tasks=("walker_run", "walker_stand"), seeds=(0, 1, 2)):
+    rng = np.random.default_rng(0)
+    scores = {}
+    for m in methods:
+        for t in tasks:
+            for s in seeds:
+                ret = rng.uniform(0.2, 1.0) * urlb_env.expert_score(t, "husd")
+                scores[(m, t, s)] = ret / urlb_env.expert_score(t, "husd")
+                finetune_run(root, m, t, s, ret)
+    return scores
+
+
+def test_urlb_aggregates_match_direct_formulas(tmp_path):
+    scores = grid(tmp_path / "runs")
+    aggs = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=500))
+    for m in ("husd_ddpg", "cic_ddpg"):
+        x = np.array([[scores[(m, t, s)] for t in ("walker_stand", "walker_run")] for s in range(3)])
+        assert aggs[m]["IQM"][0] == pytest.approx(trim_mean(x.ravel(), 0.25))
+        assert aggs[m]["Mean"][0] == pytest.approx(x.mean())
+        assert aggs[m]["Median"][0] == pytest.approx(np.median(x.mean(0)))  # rliable: median of the task means
+        assert aggs[m]["OG"][0] == pytest.approx(np.mean(np.maximum(1 - x, 0)))
+        for name in urlb_report.METRICS:
+            point, lo, hi = aggs[m][name]
+            assert lo <= point <= hi
+    saved = json.loads((tmp_path / "out" / "aggregates.json").read_text())
+    assert set(saved) == {"husd_ddpg", "cic_ddpg"} and len(saved["husd_ddpg"]["IQM"]) == 3
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "0.7962" in report and "964 ± 4" in report  # the paper's numbers beside ours
+    assert (tmp_path / "out" / "aggregates.png").stat().st_size > 0
+    again = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out2"), reps=500))
+    assert again == aggs  # seeded bootstrap
+
+
+def test_urlb_missing_runs_are_named_or_dropped(tmp_path):
+    grid(tmp_path / "runs")
+    missing = tmp_path / "runs" / "walker_run" / "cic_ddpg" / "seed2"
+    for f in missing.iterdir():
+        f.unlink()
+    missing.rmdir()
+    with pytest.raises(ValueError, match="cic_ddpg walker_run seed 2"):
+        urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=100))
+    aggs = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=100,
+                                             allow_missing=True))
+    assert "cic_ddpg" in aggs
+    assert "seeds [2] dropped" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_urlb_report_errors(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        urlb_report.main(urlb_report.Args(runs=str(tmp_path / "nope"), out=str(tmp_path / "o")))
+    with pytest.raises(FileNotFoundError, match="no finished finetuning runs"):
+        urlb_report.main(urlb_report.Args(runs=str(tmp_path), out=str(tmp_path / "o")))
+    a = tmp_path / "a"
+    finetune_run(a, "husd_ddpg", "walker_run", 0, 500.0)
+    finetune_run(a, "husd_ddpg", "walker_stand", 0, 500.0, frames=2000)
+    with pytest.raises(ValueError, match="different finetuning budgets"):
+        urlb_report.main(urlb_report.Args(runs=str(a), out=str(tmp_path / "o")))
+    b = tmp_path / "b"
+    finetune_run(b, "husd_ddpg", "walker_run", 0, 500.0, header="frame,return")
+    with pytest.raises(ValueError, match="lacks the column"):
+        urlb_report.main(urlb_report.Args(runs=str(b), out=str(tmp_path / "o")))
+    c = tmp_path / "c"
+    finetune_run(c, "husd_ddpg", "walker_run", 0, 500.0)
+    finetune_run(c, "cic_ddpg", "walker_stand", 0, 500.0)
+    with pytest.raises(ValueError, match="no finished run on task"):
+        urlb_report.main(urlb_report.Args(runs=str(c), out=str(tmp_path / "o")))
+    d = tmp_path / "d"
+    finetune_run(d, "husd_ddpg", "walker_run", 0, 500.0)
+    finetune_run(d, "husd_ddpg", "walker_run", 1, 500.0, last=600)  # stopped early: listed, not averaged
+    finetune_run(d, "husd_ddpg", "walker_run", 2, 400.0)
+    urlb_report.main(urlb_report.Args(runs=str(d), out=str(tmp_path / "o"), reps=100))
+    assert "frame 600 of 1000 (unfinished)" in (tmp_path / "o" / "report.md").read_text()
+    e = tmp_path / "e"
+    finetune_run(e, "husd_ddpg", "cartpole_swingup", 0, 500.0)
+    with pytest.raises(ValueError, match="not a URLB task"):
+        urlb_report.main(urlb_report.Args(runs=str(e), out=str(tmp_path / "o")))
+
+
+def test_paper_reference_table():
+    assert urlb_report.PAPER_TABLE4["husd_ddpg"]["walker_flip"] == (625.0, 25.0)
+    assert urlb_report.PAPER_TABLE4["cic_ddpg"]["jaco_reach_top_right"] == (159.0, 8.0)
+    assert set(urlb_report.PAPER_AGGREGATES) == {"husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg"}
+
+
+# ---------------------------------------------------------------------------------------------
+# sweep.py
+# ---------------------------------------------------------------------------------------------
+def test_sweep_grid_dependencies_and_skipping(tmp_path):
+    a = sweep.Args(runs_dir=str(tmp_path), seeds=(0, 1), domains=("walker", "jaco"), dry_run=True)
+    jobs = sweep.build_jobs(a)
+    assert len(jobs) == 4 * 2 * (2 + 8)
+    by_name = {j.name: j for j in jobs}
+    ft = by_name["finetune/jaco_reach_top_left/becl_ddpg/seed1"]
+    assert ft.depends_on == "pretrain/jaco/becl_ddpg/seed1"
+    snap = ft.command[ft.command.index("--snapshot-path") + 1]
+    assert snap == str(sweep.pretrain_dir(a, "becl_ddpg.py", "jaco", 1) / "snapshot_2000000.pt")
+    assert "--resume" in ft.command and ft.command[ft.command.index("--num-train-frames") + 1] == "100000"
+    pre = by_name["pretrain/walker/husd_ddpg/seed0"]
+    i = pre.command.index("--snapshot-frames")
+    assert pre.command[i + 1:i + 5] == ["100000", "500000", "1000000", "2000000"]
+    # a complete pretraining run (done.json and its final snapshot) is skipped; done.json alone is not enough
+    pre.run_dir.mkdir(parents=True)
+    (pre.run_dir / "done.json").write_text("{}")
+    assert not {j.name: j for j in sweep.build_jobs(a)}[pre.name].complete
+    (pre.run_dir / "snapshot_2000000.pt").write_bytes(b"")
+    assert {j.name: j for j in sweep.build_jobs(a)}[pre.name].complete
+    status = sweep.main(a)
+    assert status[pre.name] == "complete" and status[ft.name] == "dry-run"
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"scripts": ("dqn.py",)}, "unknown script"), ({"domains": ("cheetah",)}, "unknown domain"),
+    ({"tasks": ("walker_jump",)}, "unknown task"), ({"tasks": ("jaco_reach_top_left",), "domains": ("walker",)},
+                                                    "belong to no domain"),
+    ({"seeds": (0, 0)}, "distinct"), ({"pretrain_frames": 0}, "pretrain-frames"),
+    ({"snapshot_frame": 3_000_000}, "snapshot-frame"), ({"script_args": "--a 'b"}, "shell words")])
+def test_sweep_rejects_bad_flags(tmp_path, bad, match):
+    with pytest.raises(ValueError, match=match):
+        sweep.build_jobs(sweep.Args(runs_dir=str(tmp_path), **bad))
+
+
+def test_sweep_finetune_stage_needs_snapshots(tmp_path):
+    with pytest.raises(FileNotFoundError, match="snapshot"):
+        sweep.build_jobs(sweep.Args(runs_dir=str(tmp_path), stage="finetune", domains=("walker",), seeds=(0,)))
+
+
+@pytest.mark.slow
+def test_tiny_sweep_through_submitit_then_report(tmp_path):
+    """Pretraining then finetuning of one script on walker, 2 seeds, through submitit's debug executor;
+    a second submission skips everything; urlb_report aggregates the result."""
+    tiny = ("--hidden-dim 16 --batch-size 32 --num-seed-frames 100 --eval-every-frames 100000 "
+            "--num-eval-episodes 1 --buffer-size 2000 --num-sweep-skills 2 --sweep-steps-per-skill 50")
+    a = sweep.Args(scripts=("cic_ddpg.py",), domains=("walker",), tasks=("walker_run",), seeds=(0, 1),
+                   pretrain_frames=300, finetune_frames=300, script_args=tiny, runs_dir=str(tmp_path / "runs"),
+                   launcher="debug", threads=1, checkpoint_every=0)
+    status = sweep.main(a)
+    assert set(status.values()) == {"done"} and len(status) == 4
+    assert (tmp_path / "runs" / "pretrain" / "walker" / "cic_ddpg" / "seed1" / "snapshot_300.pt").exists()
+    assert set(sweep.main(a).values()) == {"complete"}
+    aggs = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=100))
+    assert list(aggs) == ["cic_ddpg"]
+
+
+def test_sweep_failed_pretraining_blocks_its_finetuning(tmp_path):
+    a = sweep.Args(scripts=("apt_ddpg.py",), domains=("walker",), tasks=("walker_run",), seeds=(0,),
+                   pretrain_frames=300, finetune_frames=300, script_args="--batch-size 2",
+                   runs_dir=str(tmp_path / "runs"), launcher="debug")
+    status = sweep.main(a)
+    assert status == {"pretrain/walker/apt_ddpg/seed0": "failed", "finetune/walker_run/apt_ddpg/seed0": "blocked"}
+    log = (tmp_path / "runs" / "pretrain" / "walker" / "apt_ddpg" / "seed0.log").read_text()
+    assert "batch-size" in log

@@ -1,0 +1,291 @@
+"""Aggregate URLB finetuning runs the way the paper does (rliable: IQM, mean, median, optimality gap).
+
+    python urlb_report.py --runs runs/urlb --out results/urlb
+
+Reads every finetuning run under --runs (a folder with config.json, mode "finetune", and eval.csv);
+takes each run's final evaluation return (the row at the run's last frame), divides it by the expert
+score of its task, and builds one (seeds x tasks) matrix per method (config's exp_name). rliable's
+stratified bootstrap gives 95% intervals of IQM, mean, median and optimality gap (gamma = 1). Writes
+`OUT/aggregates.json` ({exp_name: {"IQM": [point, low, high], ...}}, normalised scores as fractions),
+`OUT/per_task.md` (Table 4 style: mean return +- standard error per task), `OUT/aggregates.png` (Fig. 1
+style) and `OUT/report.md`, and prints our aggregates beside the paper's.
+
+A method must have the same seeds on every task: a missing run is an error that names it (or, with
+--allow-missing, the seeds it lacks are dropped for that method and the report says so). Runs whose
+eval.csv stops before their last frame count as missing; runs of different budgets are an error.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import tyro
+
+import urlb_env
+
+# The paper's Table 4 (mean +- standard error of the final return over 12 seeds; 2M pretraining frames,
+# 100k finetuning frames). Columns in urlb_env.TASKS order. None: the cell is illegible in our copy of the
+# paper's text (the extraction garbled it), not a missing result.
+_T4_COLUMNS = ("walker_flip", "walker_run", "walker_stand", "walker_walk", "quadruped_jump", "quadruped_run",
+               "quadruped_stand", "quadruped_walk", "jaco_reach_bottom_left", "jaco_reach_bottom_right",
+               "jaco_reach_top_left", "jaco_reach_top_right")
+_T4_ROWS = {
+    "icm": "426±14 232±18 851±22 545±31 181±30 102±13 255±39 110±16 101±8 115±10 116±10 114±8",
+    "disagreement": "365±13 203±8 749±31 585±23 470±31 368±15 644±49 419±32 147±9 148±11 150±12 159±10",
+    "rnd": "439±19 416±24 915±7 824±24 633±15 420±10 789±23 567±30 104±9 124±10 101±7 122±10",
+    "proto": "504±17 353±30 914±18 831±25 550±56 393±36 716±54 663±68 126±10 129±11 142±5 156±7",
+    "apt_ddpg": "688±37 505±22 966±2 919±18 600±53 422±29 785±54 674±82 116±9 122±6 122±10 133±10",
+    "smm": "472±16 394±32 854±25 686±32 178±37 194±34 336±76 176±30 50±6 57±8 45±4 52±8",
+    "diayn": "331±11 ? ? 444±36 493±51 391±33 ? 472±63 ? 29±3 14±4 16±2",
+    "aps": "462±36 161±27 ? 601±49 433±44 311±28 ? 464±66 ? 86±11 71±7 78±6",
+    "cic_ddpg": "566±31 418±25 938±7 826±42 590±8 428±9 763±17 608±21 144±6 148±11 141±13 159±8",
+    "moss": "772±35 478±14 956±4 924±7 313±21 250±15 421±20 202±6 115±9 132±6 105±9 120±9",
+    "becl_ddpg": "? 430±20 952±4 801±34 584±49 ? ? ? ? 135±8 125±12 132±12",
+    "husd_ddpg": "625±25 394±36 964±4 874±34 660±44 502±25 852±30 740±62 158±5 151±5 152±5 166±7",
+}
+PAPER_TABLE4: dict[str, dict[str, tuple[float, float] | None]] = {
+    m: {t: None if c == "?" else tuple(float(v) for v in c.split("±")) for t, c in zip(_T4_COLUMNS, row.split(),
+                                                                                     strict=True)}
+    for m, row in _T4_ROWS.items()}
+PAPER_AGGREGATES = {  # the paper's Fig. 1 / Sec. 4.2, point estimates as fractions of the expert score
+    "husd_ddpg": {"IQM": 0.7962, "OG": 0.2233}, "cic_ddpg": {"IQM": 0.7378, "OG": 0.2732},
+    "apt_ddpg": {"IQM": 0.7332, "OG": 0.2810}, "becl_ddpg": {"IQM": 0.7058, "OG": 0.3098}}
+METRICS = ("IQM", "Mean", "Median", "OG")
+EVAL_COLUMNS = ("frame", "episode_reward", "normalized_score")
+
+
+@dataclass
+class Args:
+    runs: str = "runs/urlb"
+    """folder searched (recursively) for finetuning runs"""
+    out: str = "results/urlb"
+    """where the tables, figure and aggregates.json go"""
+    reps: int = 50_000
+    """bootstrap replications (the paper / rliable default: 50,000)"""
+    seed: int = 0
+    """seed of the bootstrap"""
+    expert_table: Literal["husd", "urlb"] = "husd"
+    """expert scores for normalisation: the HUSD paper's Table 4 row or URLB's (walker_flip 799)"""
+    allow_missing: bool = False
+    """drop, per method, the seeds that lack a task instead of stopping (the report lists them)"""
+    label: str = ""
+    """a note printed on every output, e.g. "REDUCED BUDGET: 6k pretraining frames" """
+
+
+@dataclass
+class RunResult:
+    method: str
+    task: str
+    seed: int
+    frames: int
+    final_return: float
+    path: Path
+
+
+def read_run(run_dir: Path) -> RunResult | str:
+    """One finetuning run's final return, or a string saying why it does not count (incomplete)."""
+    cfg_path = run_dir / "config.json"
+    try:
+        cfg = json.loads(cfg_path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{cfg_path} is not valid JSON: {e}") from e
+    missing = [k for k in ("exp_name", "env_id", "seed", "mode", "num_train_frames") if k not in cfg]
+    if missing:
+        raise ValueError(f"{cfg_path} lacks {missing}; it must come from one of the algorithm scripts")
+    task = str(cfg["env_id"]).lower()
+    if task not in urlb_env.TASKS:
+        raise ValueError(f"{cfg_path}: env_id {cfg['env_id']!r} is not a URLB task; allowed: "
+                         f"{', '.join(urlb_env.TASKS)}")
+    eval_path = run_dir / "eval.csv"
+    if not eval_path.exists():
+        return f"{run_dir}: no eval.csv yet"
+    with eval_path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        absent = [c for c in EVAL_COLUMNS if c not in (reader.fieldnames or [])]
+        if absent:
+            raise ValueError(f"{eval_path} lacks the column(s) {absent}; expected the header {','.join(EVAL_COLUMNS)}")
+        rows = list(reader)
+    try:
+        last = max(rows, key=lambda r: int(r["frame"])) if rows else None
+        final_return = float(last["episode_reward"]) if last else math.nan
+    except ValueError as e:
+        raise ValueError(f"{eval_path} has a non-numeric frame or episode_reward: {e}") from e
+    if last is None or int(last["frame"]) < int(cfg["num_train_frames"]):
+        reached = 0 if last is None else int(last["frame"])
+        return f"{run_dir}: evaluated up to frame {reached} of {cfg['num_train_frames']} (unfinished)"
+    if not math.isfinite(final_return):
+        raise ValueError(f"{eval_path}: the final return is {final_return}")
+    return RunResult(cfg["exp_name"], task, int(cfg["seed"]), int(cfg["num_train_frames"]), final_return, run_dir)
+
+
+def collect(root: Path) -> tuple[list[RunResult], list[str]]:
+    """Every finished finetuning run under root, and a note for each unfinished one."""
+    if not root.is_dir():
+        raise FileNotFoundError(f"--runs {root} is not a folder")
+    results, unfinished = [], []
+    for cfg_path in sorted(root.rglob("config.json")):
+        try:
+            mode = json.loads(cfg_path.read_text()).get("mode")
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{cfg_path} is not valid JSON: {e}") from e
+        if mode != "finetune":
+            continue
+        r = read_run(cfg_path.parent)
+        (unfinished if isinstance(r, str) else results).append(r)
+    return results, unfinished
+
+
+def build_matrices(results: list[RunResult], expert_table: str, allow_missing: bool
+                   ) -> tuple[dict[str, np.ndarray], dict[str, list[int]], list[str], list[str]]:
+    """{method: (seeds, tasks) normalised final scores}, the seeds each method keeps, the tasks
+    (columns, in urlb_env.TASKS order) and notes on what was dropped. Raises on mixed budgets, tasks
+    with no runs and (without allow_missing) missing runs."""
+    if not results:
+        raise FileNotFoundError("no finished finetuning runs (config.json with mode finetune and a complete eval.csv)")
+    budgets = sorted({r.frames for r in results})
+    if len(budgets) > 1:
+        by = {b: sorted({r.method for r in results if r.frames == b}) for b in budgets}
+        raise ValueError(f"runs of different finetuning budgets cannot be aggregated together: {by}; point --runs "
+                         "at one budget's folder")
+    tasks = [t for t in urlb_env.TASKS if any(r.task == t for r in results)]
+    methods = sorted({r.method for r in results})
+    table: dict[tuple[str, str, int], RunResult] = {}
+    for r in results:
+        key = (r.method, r.task, r.seed)
+        if key in table:
+            raise ValueError(f"two runs of {r.method} on {r.task} with seed {r.seed}: {table[key].path} and {r.path}")
+        table[key] = r
+    matrices, kept, notes, missing = {}, {}, [], []
+    for m in methods:
+        no_runs = [t for t in tasks if not any(k[0] == m and k[1] == t for k in table)]
+        if no_runs:
+            raise ValueError(f"{m} has no finished run on task(s) {no_runs} that other methods have; run them or "
+                             "point --runs at a folder with a common set of tasks")
+        seeds = sorted({k[2] for k in table if k[0] == m})
+        holes = [(t, s) for s in seeds for t in tasks if (m, t, s) not in table]
+        missing += [f"{m} {t} seed {s}" for t, s in holes]
+        full = [s for s in seeds if all((m, t, s) in table for t in tasks)]
+        if holes:
+            notes.append(f"{m}: seeds {sorted({s for _, s in holes})} dropped (missing {len(holes)} run(s))")
+        if not full:
+            raise ValueError(f"{m} has no seed with a finished run on every task {tasks}")
+        expert = np.array([urlb_env.expert_score(t, expert_table) for t in tasks])
+        matrices[m] = np.array([[table[(m, t, s)].final_return for t in tasks] for s in full]) / expert
+        kept[m] = full
+    if missing and not allow_missing:
+        more = " ..." if len(missing) > 20 else ""
+        raise ValueError(f"{len(missing)} run(s) missing: {', '.join(missing[:20])}{more}; "
+                         "finish them (sweep.py resumes them) or pass --allow-missing to drop those seeds")
+    return matrices, kept, tasks, notes
+
+
+def aggregates(matrices: dict[str, np.ndarray], reps: int, seed: int) -> dict[str, dict[str, list[float]]]:
+    """rliable's stratified-bootstrap point estimates and 95% intervals of IQM, mean, median, OG."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    def f(x: np.ndarray) -> np.ndarray:
+        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x), metrics.aggregate_median(x),
+                         metrics.aggregate_optimality_gap(x, 1.0)])
+
+    # rliable's StratifiedBootstrap draws its indices from numpy's global generator (it ignores random_state),
+    # so the seed goes there, and the caller's global state is put back afterwards
+    saved = np.random.get_state()  # noqa: NPY002 (rliable needs the legacy global generator)
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        with warnings.catch_warnings():  # arch (under rliable) deprecates the RandomState rliable passes it
+            warnings.simplefilter("ignore", FutureWarning)
+            point, interval = rly.get_interval_estimates(matrices, f, reps=reps,
+                                                         random_state=np.random.RandomState(seed))
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+    return {m: {name: [float(point[m][i]), float(interval[m][0, i]), float(interval[m][1, i])]
+                for i, name in enumerate(METRICS)} for m in matrices}
+
+
+def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str]) -> list[str]:
+    head = "| method | " + " | ".join(tasks) + " |"
+    lines = [head, "|" + "---|" * (len(tasks) + 1)]
+    for m in sorted(kept):
+        cells = []
+        for t in tasks:
+            v = np.array([r.final_return for r in results if r.method == m and r.task == t and r.seed in kept[m]])
+            se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else float("nan")
+            cells.append(f"{v.mean():.0f} ± {se:.0f}" if len(v) > 1 else f"{v.mean():.0f}")
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+        ref = PAPER_TABLE4.get(m)
+        if ref:
+            cells = ["?" if ref[t] is None else f"{ref[t][0]:.0f} ± {ref[t][1]:.0f}" for t in tasks]
+            lines.append(f"| {m} (paper) | " + " | ".join(cells) + " |")
+    return lines
+
+
+def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = sorted(aggs)
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(3.2 * len(METRICS), 0.5 * len(methods) + 1.2), squeeze=False)
+    for ax, name in zip(axes[0], METRICS, strict=True):
+        for i, m in enumerate(methods):
+            p, lo, hi = aggs[m][name]
+            ax.barh(i, hi - lo, left=lo, height=0.6, alpha=0.6)
+            ax.plot([p, p], [i - 0.3, i + 0.3], color="black")
+        ax.set_yticks(range(len(methods)), methods if name == METRICS[0] else [""] * len(methods))
+        ax.set_title(name)
+        ax.set_xlabel("expert-normalised score")
+    if label:
+        fig.suptitle(label, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(a: Args) -> dict:
+    if a.reps < 1:
+        raise ValueError(f"--reps must be >= 1, got {a.reps}")
+    results, unfinished = collect(Path(a.runs))
+    matrices, kept, tasks, notes = build_matrices(results, a.expert_table, a.allow_missing)
+    aggs = aggregates(matrices, a.reps, a.seed)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "aggregates.json").write_text(json.dumps(aggs, indent=2) + "\n")
+    budget = results[0].frames
+    lines = ["# URLB finetuning: aggregates", ""] + ([f"**{a.label}**", ""] if a.label else []) + [
+        f"Generated by `python urlb_report.py --runs {a.runs} --out {a.out}`: {len(results)} finished runs, "
+        f"{budget:,} finetuning frames each, final evaluation return / expert score ({a.expert_table} table), "
+        f"{len(tasks)} task(s): {', '.join(tasks)}. 95% stratified-bootstrap intervals, {a.reps:,} "
+        f"replications. The paper's numbers (2M pretraining, 100k finetuning, 12 seeds, 12 tasks) are beside "
+        "ours; they are comparable only when the budgets and tasks are the same.", "",
+        "| method | seeds | IQM | Mean | Median | OG | paper IQM | paper OG |", "|---|---|---|---|---|---|---|---|"]
+    for m in sorted(aggs):
+        cells = " | ".join(f"{aggs[m][k][0]:.3f} [{aggs[m][k][1]:.3f}, {aggs[m][k][2]:.3f}]" for k in METRICS)
+        ref = PAPER_AGGREGATES.get(m, {})
+        lines.append(f"| {m} | {len(kept[m])} | {cells} | {ref.get('IQM', '-')} | {ref.get('OG', '-')} |")
+    lines += ["", "## Per task (final return, mean ± standard error over seeds)", "",
+              *per_task_table(results, kept, tasks), ""]
+    if notes or unfinished:
+        lines += ["## Left out", "", *[f"- {n}" for n in notes], *[f"- {u}" for u in unfinished], ""]
+    (out / "report.md").write_text("\n".join(lines))
+    (out / "per_task.md").write_text("\n".join(per_task_table(results, kept, tasks)) + "\n")
+    plot(aggs, out / "aggregates.png", a.label)
+    print("\n".join(lines))
+    return aggs
+
+
+if __name__ == "__main__":
+    cli = tyro.cli(Args)
+    try:
+        main(cli)
+    except (ValueError, FileNotFoundError) as e:
+        sys.exit(f"error: {e}")
