@@ -273,8 +273,8 @@ def bench_agents(reps: int = 15) -> None:
                                                   "fps": kw["num_train_frames"] / seconds}
 
     base = "cic_ddpg" if "cic_ddpg" in scripts else scripts[0]
-    lines = [f"Median of interleaved calls ({4 * reps} at the maze size: batch 256, hidden 256; {reps} at the URLB "
-             "size: walker, batch 1024, hidden 1024), one process, "
+    lines = [f"Median of interleaved calls ({4 * reps} at the maze size: square_a defaults, batch 256, hidden 128; "
+             f"{reps} at the URLB size: walker, batch 1024, hidden 1024), one process, "
              f"{torch.get_num_threads()} threads. Parts are timed separately on one batch.", ""]
     for size in sizes:
         lines += [f"**{size} size**", "", "| script | update ms | updates/s | vs " + base + " | parts (ms) |",

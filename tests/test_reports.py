@@ -114,6 +114,10 @@ def test_report_end_to_end(tmp_path):
 def test_report_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="no finished runs"):
         maze_report.report(tmp_path, tmp_path / "out")
+    with pytest.raises(SystemExit, match="no finished runs"):  # the command line says it without a traceback
+        maze_report.main(["--runs-from", str(tmp_path), "--out", str(tmp_path / "out")])
+    with pytest.raises(SystemExit):
+        maze_report.main(["--workers", "0"])
     write_run(tmp_path / "a", "nowhere", "husd", 0, clustered())
     with pytest.raises(ValueError, match="not a maze layout"):
         maze_report.report(tmp_path / "a", tmp_path / "out")
