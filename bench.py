@@ -240,6 +240,7 @@ def bench_agents(reps: int = 15) -> None:
 
     scripts = [s for s in AGENT_SCRIPTS if (Path(__file__).parent / f"{s}.py").exists()]
     sizes = {"maze": ("square_a", 2, 2), "urlb": ("walker", 24, 6)}
+    threads = torch.get_num_threads()  # a maze run sets 1 thread for the process: restored after each loop
     med: dict[str, dict[str, dict[str, float]]] = {}
     for size, (env_id, obs_dim, act_dim) in sizes.items():
         fns = {}
@@ -264,18 +265,20 @@ def bench_agents(reps: int = 15) -> None:
         mod = importlib.import_module(script)
         for size, kw in {"maze": {"env_id": "square_a", "num_train_frames": 4000, "num_seed_frames": 2000},
                          "urlb": {"env_id": "walker", "num_train_frames": 1100, "num_seed_frames": 1000,
-                                  "eval_every_frames": 10**9, "buffer_size": 5000}}.items():
+                                  "eval_every_frames": 10**9, "buffer_size": 5000, "threads": threads}}.items():
             with tempfile.TemporaryDirectory() as d:
                 t0 = time.perf_counter()
                 mod.main(mod.Args(run_dir=d, progress=False, **kw))
                 seconds = time.perf_counter() - t0
+                torch.set_num_threads(threads)
             loops.setdefault(script, {})[size] = {"frames": kw["num_train_frames"], "seconds": seconds,
                                                   "fps": kw["num_train_frames"] / seconds}
 
     base = "cic_ddpg" if "cic_ddpg" in scripts else scripts[0]
     lines = [f"Median of interleaved calls ({4 * reps} at the maze size: square_a defaults, batch 256, hidden 128; "
              f"{reps} at the URLB size: walker, batch 1024, hidden 1024), one process, "
-             f"{torch.get_num_threads()} threads. Parts are timed separately on one batch.", ""]
+             f"{threads} threads (the walker loops too; the maze loops use the scripts' default, 1). Parts are timed "
+             "separately on one batch.", ""]
     for size in sizes:
         lines += [f"**{size} size**", "", "| script | update ms | updates/s | vs " + base + " | parts (ms) |",
                   "|---|---|---|---|---|"]
