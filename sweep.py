@@ -29,6 +29,8 @@ import urlb_env
 
 ROOT = Path(__file__).resolve().parent
 SCRIPTS = ("husd_ddpg.py", "cic_ddpg.py", "apt_ddpg.py", "becl_ddpg.py")
+OWNED_FLAGS = {"--mode", "--env-id", "--seed", "--run-dir", "--snapshot-path", "--num-train-frames", "--resume",
+               "--snapshot-frames", "--checkpoint-every", "--threads"}
 
 
 @dataclass
@@ -114,9 +116,12 @@ def validate(a: Args) -> None:
     if a.checkpoint_every < 0 or a.threads < 0:
         raise ValueError("--checkpoint-every and --threads must be >= 0")
     try:
-        shlex.split(a.script_args)
+        words = shlex.split(a.script_args)
     except ValueError as e:
         raise ValueError(f"--script-args cannot be parsed as shell words: {e}") from e
+    owned = sorted({w.split("=")[0] for w in words} & OWNED_FLAGS)
+    if owned:
+        raise ValueError(f"--script-args must not set {owned}: the sweep sets them per run (use its own flags)")
 
 
 def pretrain_dir(a: Args, script: str, domain: str, seed: int) -> Path:

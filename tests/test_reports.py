@@ -284,7 +284,8 @@ def test_sweep_grid_dependencies_and_skipping(tmp_path):
     ({"tasks": ("walker_jump",)}, "unknown task"), ({"tasks": ("jaco_reach_top_left",), "domains": ("walker",)},
                                                     "belong to no domain"),
     ({"seeds": (0, 0)}, "distinct"), ({"pretrain_frames": 0}, "pretrain-frames"),
-    ({"snapshot_frame": 3_000_000}, "snapshot-frame"), ({"script_args": "--a 'b"}, "shell words")])
+    ({"snapshot_frame": 3_000_000}, "snapshot-frame"), ({"script_args": "--a 'b"}, "shell words"),
+    ({"script_args": "--hidden-dim 64 --seed=3"}, "must not set")])
 def test_sweep_rejects_bad_flags(tmp_path, bad, match):
     with pytest.raises(ValueError, match=match):
         sweep.build_jobs(sweep.Args(runs_dir=str(tmp_path), **bad))
@@ -320,3 +321,29 @@ def test_sweep_failed_pretraining_blocks_its_finetuning(tmp_path):
     assert status == {"pretrain/walker/apt_ddpg/seed0": "failed", "finetune/walker_run/apt_ddpg/seed0": "blocked"}
     log = (tmp_path / "runs" / "pretrain" / "walker" / "apt_ddpg" / "seed0.log").read_text()
     assert "batch-size" in log
+
+
+def test_sweep_slurm_submission_chains_dependencies(tmp_path, monkeypatch):
+    """Without a cluster: a stand-in executor records what sweep.py asks SLURM for."""
+    calls = []
+
+    class FakeExecutor:
+        def __init__(self):
+            self.params = {}
+
+        def update_parameters(self, **kw):
+            self.params.update(kw)
+
+        def submit(self, fn):
+            calls.append((dict(self.params), fn))
+            return type("Job", (), {"job_id": str(100 + len(calls))})()
+
+    monkeypatch.setattr(sweep, "make_executor", lambda a, folder: FakeExecutor())
+    a = sweep.Args(scripts=("husd_ddpg.py",), domains=("walker",), tasks=("walker_run", "walker_flip"), seeds=(0,),
+                   runs_dir=str(tmp_path), launcher="slurm", partition="gpu")
+    status = sweep.main(a)
+    assert set(status.values()) == {"submitted"} and len(calls) == 3
+    assert calls[0][0]["slurm_additional_parameters"] == {}
+    assert calls[1][0]["slurm_additional_parameters"] == {"dependency": "afterok:101"}
+    assert calls[2][0]["slurm_additional_parameters"] == {"dependency": "afterok:101"}
+    assert calls[1][1].raise_on_error  # a failed run must fail its SLURM job, so that afterok holds
