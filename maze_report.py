@@ -234,6 +234,8 @@ def read_runs(src: Path) -> dict[tuple[str, str], dict[int, dict]]:
         except ValueError:
             raise ValueError(f"{path}: the folder must be named seed<k>, got {seed_dir!r}") from None
         data = maze_env.load_trajectories(path)
+        done = path.parent / "done.json"
+        data["minutes"] = json.loads(done.read_text()).get("time_s", math.nan) / 60 if done.exists() else math.nan
         if data["meta"].get("layout", maze) != maze:
             raise ValueError(f"{path} holds trajectories of {data['meta']['layout']!r}, not of {maze!r}")
         found.setdefault((maze, method), {})[seed] = data
@@ -265,11 +267,12 @@ def fmt(ms: tuple[float, float]) -> str:
 
 
 def table(title: str, rows: dict[str, dict]) -> list[str]:
-    head = "| method | seeds | frames | " + " | ".join(c for _, c in COLUMNS) + " | MMD-Agg rejects |"
-    lines = [f"### {title}", "", head, "|" + "---|" * (len(COLUMNS) + 4)]
+    head = "| method | seeds | frames | " + " | ".join(c for _, c in COLUMNS) + " | MMD-Agg rejects | minutes |"
+    lines = [f"### {title}", "", head, "|" + "---|" * (len(COLUMNS) + 5)]
     for name, r in rows.items():
         cells = " | ".join(fmt(r[k]) for k, _ in COLUMNS)
-        lines.append(f"| {name} | {r['n']} | {r['frames']} | {cells} | {r['mmd_rejections']}/{r['n']} |")
+        minutes = "-" if "minutes" not in r or math.isnan(r["minutes"][0]) else f"{r['minutes'][0]:.0f}"
+        lines.append(f"| {name} | {r['n']} | {r['frames']} | {cells} | {r['mmd_rejections']}/{r['n']} | {minutes} |")
     return [*lines, ""]
 
 
@@ -320,12 +323,14 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
              "skill classification (chance 1/K). I(final; z): Barber-Agakov lower bound with a kernel-density "
              "posterior, held out (at most ln K = 2.30 nats for 10 skills, 3.40 for 30). MMD-Agg: largest "
              "per-bandwidth MMD^2 between (final state, skill) pairs and pairs with shuffled skills; "
-             "'rejects' counts the seeds where the test rejects independence at level 0.05.", ""]
+             "'rejects' counts the seeds where the test rejects independence at level 0.05. Minutes: mean wall-clock "
+             "time of a run (runs shared the 2 cores with at least one other run, one thread each).", ""]
     for (maze, method), seeds in sorted(runs.items()):
         metrics = {s: trajectory_metrics(d["positions"].astype(np.float64), maze, s) for s, d in seeds.items()}
         frames = sorted({d["meta"].get("frames") for d in seeds.values()}, key=str)
         agg = {**aggregate(metrics), "frames": ", ".join(map(str, frames)),
-               "reduced_budget": frames != [PAPER_FRAMES]}
+               "reduced_budget": frames != [PAPER_FRAMES],
+               "minutes": mean_se([d["minutes"] for d in seeds.values()])}
         summary["per_seed"][f"{maze}/{method}"] = metrics
         summary["aggregate"][f"{maze}/{method}"] = agg
     for maze in MAZES:
