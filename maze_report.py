@@ -324,7 +324,8 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
              "posterior, held out (at most ln K = 2.30 nats for 10 skills, 3.40 for 30). MMD-Agg: largest "
              "per-bandwidth MMD^2 between (final state, skill) pairs and pairs with shuffled skills; "
              "'rejects' counts the seeds where the test rejects independence at level 0.05. Minutes: mean wall-clock "
-             "time of a run (runs shared the 2 cores with at least one other run, one thread each).", ""]
+             "time of a run's last process (a resumed run counts only the part after its resume; runs shared the "
+             "2 cores with at least one other run, one thread each).", ""]
     for (maze, method), seeds in sorted(runs.items()):
         metrics = {s: trajectory_metrics(d["positions"].astype(np.float64), maze, s) for s, d in seeds.items()}
         frames = sorted({d["meta"].get("frames") for d in seeds.values()}, key=str)
