@@ -297,6 +297,7 @@ def figure(panels: list[tuple[str, str, dict | None]], ncols: int, path: Path, s
         ax.set_title(title, fontsize=9)
     for ax in list(axes.flat)[len(panels):]:
         ax.set_axis_off()
+    fig.suptitle(f"seed {seed}, 20 sampled trajectories per skill (exploration noise on)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
