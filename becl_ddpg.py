@@ -83,7 +83,7 @@ class Args:
 
     # DDPG (URLB)
     batch_size: int | None = None
-    """mini-batch size (default: 1024 URLB, 256 maze)"""
+    """mini-batch size (default: 1024 URLB, 128 maze)"""
     hidden_dim: int | None = None
     """hidden width of the actor, the critic and the BeCL networks (default: 1024 URLB, 128 maze)"""
     lr: float = 1e-4
@@ -165,7 +165,7 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
     if args.num_train_frames is None:
         args.num_train_frames = 100_000 if args.mode == "finetune" else 2_000_000 if big else 125_000
     if args.batch_size is None:
-        args.batch_size = 1024 if big else 256
+        args.batch_size = 1024 if big else 128
     if args.hidden_dim is None:
         args.hidden_dim = 1024 if big else 128
     if args.skill_dim is None:

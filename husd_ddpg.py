@@ -84,7 +84,7 @@ class Args:
 
     # DDPG (URLB)
     batch_size: int | None = None
-    """mini-batch size (default: 1024 URLB, 256 maze)"""
+    """mini-batch size (default: 1024 URLB, 128 maze)"""
     hidden_dim: int | None = None
     """hidden width of the actor, the critic and the CIC networks (default: 1024 URLB, 128 maze)"""
     lr: float = 1e-4
@@ -123,7 +123,7 @@ class Args:
     """divide the kNN distances by their running variance (CIC)"""
 
     # HUSD's disentanglement reward
-    mmd_lambda: float = 10.0
+    mmd_lambda: float = 15.0
     """weight lambda of the MMD reward (chosen on square_a: README, "HUSD's maze choices")"""
     mmd_bandwidths: tuple[float, ...] = (0.1, 0.325, 0.55, 0.775, 1.0)
     """Gaussian bandwidths (paper Table 3: 5 in [0.1, 1], uniform weights)"""
@@ -186,7 +186,7 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
     if args.num_train_frames is None:
         args.num_train_frames = 100_000 if args.mode == "finetune" else 2_000_000 if big else 125_000
     if args.batch_size is None:
-        args.batch_size = 1024 if big else 256
+        args.batch_size = 1024 if big else 128
     if args.hidden_dim is None:
         args.hidden_dim = 1024 if big else 128
     if args.skill_type == "auto":

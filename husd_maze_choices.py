@@ -22,14 +22,22 @@ ROOT = Path(__file__).resolve().parent
 RUNS = ROOT / "runs" / "husd_choices"
 OUT = ROOT / "results" / "husd_choices"
 
-# name -> (flags, what it tests); seed 1 unless the name says otherwise
+# name -> (flags, what it tests). Session 1 compared lambda and the MMD spaces at batch 256, lambda 10 (the
+# defaults then); session 2 moved the maze batch to 128 for the 15-minute budget and re-chose lambda there.
+OLD = ["--batch-size", "256"]
 CONFIGS: dict[str, tuple[list[str], str]] = {
-    "default": ([], "the defaults (lambda 10, MMD on normalised g(s'), raw one-hot skills, hidden 128)"),
-    "lambda0": (["--mmd-lambda", "0"], "no MMD term: CIC's reward alone"),
-    "lambda100": (["--mmd-lambda", "100"], "the low end of the paper's range"),
-    "space_key": (["--mmd-space", "key"], "MMD on the CPC key pred_net(g(s), g(s'))"),
-    "skill_embedding": (["--mmd-skill-space", "embedding"], "skill kernel on the learned skill embedding"),
-    "lambda30": (["--mmd-lambda", "30"], "larger lambda"),
+    "default": ([*OLD, "--mmd-lambda", "10"], "session 1's defaults: batch 256, lambda 10, MMD on normalised g(s'), "
+                                              "raw one-hot skills, hidden 128"),
+    "lambda0": ([*OLD, "--mmd-lambda", "0"], "no MMD term: CIC's reward alone"),
+    "lambda100": ([*OLD, "--mmd-lambda", "100"], "the low end of the paper's range"),
+    "space_key": ([*OLD, "--mmd-lambda", "10", "--mmd-space", "key"], "MMD on the CPC key pred_net(g(s), g(s'))"),
+    "skill_embedding": ([*OLD, "--mmd-lambda", "10", "--mmd-skill-space", "embedding"],
+                        "skill kernel on the learned skill embedding"),
+    "lambda30": ([*OLD, "--mmd-lambda", "30"], "larger lambda"),
+    "b128_lambda10": (["--mmd-lambda", "10"], "batch 128 (R = 63), lambda 10"),
+    "b128_lambda10_seed2": (["--mmd-lambda", "10", "--seed", "2"], "the same, seed 2"),
+    "b128_lambda15": ([], "the defaults since session 2: batch 128, lambda 15"),
+    "b128_lambda15_seed2": (["--seed", "2"], "the same, seed 2"),
 }
 
 
@@ -62,7 +70,8 @@ def report() -> None:
         table.append(f"| {name} | `{shown}` | {what} | {m['coverage_0.5']:.2f} | {m['coverage_0.1']:.2f} | "
                      f"{m['final_state_accuracy']:.2f} | {m['trajectory_accuracy']:.2f} | {m['time_s'] / 60:.1f} |")
     (OUT / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
-    text = "\n".join(["HUSD on square_a, seed 1, 125,000 frames, 20 sampled trajectories per skill, chance accuracy "
+    text = "\n".join(["HUSD on square_a, seed 1 unless the flags say otherwise, 125,000 frames, 20 sampled "
+                      "trajectories per skill, chance accuracy "
                       "0.10. These runs shared the 2 cores with 1 to 3 other runs (1 thread each): the minutes are "
                       "those of a busy machine, not of a run alone.",
                       "", *table])

@@ -6,7 +6,8 @@
 
 The study: HUSD, CIC, BeCL and APT on square_a and square_tree (10 skills; APT has no skills, its 10
 "skills" are 10 groups of 20 rollouts of the same policy), HUSD and CIC on square_tree with 30 skills,
-and HUSD's lambda in {0, 10, 1e2, 1e3, 1e4, 1e5} on square_a; 3 seeds (0, 1, 2) each, the paper's budget
+and HUSD's lambda in {0, 10, 1e2, 1e3, 1e4, 1e5} (the paper's values; the default, 15, is the `husd` run)
+on square_a; 3 seeds (0, 1, 2) each, the paper's budget
 (2,500 episodes x 50 steps), every script with its default maze settings. Each run is
 `runs/maze/<maze>/<method>/seed<k>/`; a finished run (done.json) is skipped, an interrupted one is
 resumed from its checkpoint, and a failed one (its exit code and log tail in failed.json) is skipped
@@ -15,7 +16,7 @@ until `--retry-failed`. So the same command can be repeated after any interrupti
 panel finishes first.
 
 Every number comes from the sampled trajectories (exploration noise on) that each run writes, copied to
-`results/maze/<maze>/<method>/seed<k>/trajectories.npz` (lambda = 10 is the `husd` run itself):
+`results/maze/<maze>/<method>/seed<k>/trajectories.npz`:
 coverage of all states and of final states (bins 0.5 and 0.1), 1-NN skill accuracy from final states
 and from whole trajectories, a lower bound on I(final state; skill) in nats, and the MMD-Agg test of
 independence between final states and skills. Means and standard errors over seeds, a uniform
@@ -47,7 +48,7 @@ OUT = ROOT / "results" / "maze"
 SCRIPTS = {"husd": "husd_ddpg.py", "cic": "cic_ddpg.py", "becl": "becl_ddpg.py", "apt": "apt_ddpg.py"}
 MAZES = ("square_a", "square_tree")
 LAMBDAS = (0, 10, 100, 1000, 10000, 100000)
-DEFAULT_LAMBDA = 10  # husd_ddpg.py's default: the ablation's lambda = 10 row is the `husd` run
+DEFAULT_LAMBDA = 15  # husd_ddpg.py's default: the `husd` run, shown in the ablation beside the paper's values
 PAPER_FRAMES = 125_000
 PARTS = ("core", "tree30", "lambda")
 
@@ -348,7 +349,7 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
             summary["aggregate"][f"{maze}/random{suffix}"] = rows["random policy"]
             lines += table(f"{maze}, {K} skills", rows)
     lam_rows = {}
-    for lam in LAMBDAS:
+    for lam in sorted({*LAMBDAS, DEFAULT_LAMBDA}):
         key = "square_a/husd" if lam == DEFAULT_LAMBDA else f"square_a/husd_lambda{lam}"
         if key in summary["aggregate"]:
             lam_rows[f"lambda = {lam:g}" + (" (husd)" if lam == DEFAULT_LAMBDA else "")] = summary["aggregate"][key]
@@ -369,7 +370,7 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
             for m in ("husd", "cic")], 2, out / "figure_30skills.png", figure_seed)
     figure([(f"lambda = {lam:g}", "square_a", seed_data("square_a", "husd" if lam == DEFAULT_LAMBDA
                                                          else f"husd_lambda{lam}")) for lam in LAMBDAS],
-           len(LAMBDAS), out / "figure_lambda.png", figure_seed)
+           len(LAMBDAS), out / "figure_lambda.png", figure_seed)  # the paper's six values
     print("\n".join(lines))
     return summary
 

@@ -100,7 +100,7 @@ def test_report_end_to_end(tmp_path):
     assert "square_a/random" in agg and "square_tree/random_30skills" in agg
     assert agg["square_tree/husd_30skills"]["reduced_budget"]
     text = (out / "tables.md").read_text()
-    assert "### square_a, 10 skills" in text and "lambda = 10 (husd)" in text and "lambda = 100 " in text
+    assert "### square_a, 10 skills" in text and "lambda = 15 (husd)" in text and "lambda = 100 " in text
     assert "Reduced budget" in text and "square_tree/husd_30skills" in text
     for f in ("figure_methods.png", "figure_30skills.png", "figure_lambda.png", "summary.json"):
         assert (out / f).stat().st_size > 0
@@ -130,11 +130,11 @@ def test_report_errors(tmp_path):
 
 def test_study_grid():
     runs = maze_report.study_runs([0, 1, 2])
-    assert len(runs) == 3 * (8 + 5 + 2)
+    assert len(runs) == 3 * (8 + 6 + 2)  # the default lambda (15) is not one of the paper's six
     names = {(r.maze, r.method) for r in runs}
-    assert ("square_a", "husd_lambda100000") in names and ("square_a", "husd_lambda10") not in names
+    assert ("square_a", "husd_lambda100000") in names and ("square_a", "husd_lambda10") in names
     assert ("square_tree", "cic_30skills") in names
-    assert [r.seed for r in runs[:15]] == [0] * 15  # seed 0 of every panel first
+    assert [r.seed for r in runs[:16]] == [0] * 16  # seed 0 of every panel first
     assert {r.script for r in runs} == set(maze_report.SCRIPTS.values())
 
 
