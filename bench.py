@@ -242,11 +242,13 @@ def bench_agents(reps: int = 15) -> None:
     sizes = {"maze": ("square_a", 2, 2), "urlb": ("walker", 24, 6)}
     threads = torch.get_num_threads()  # a maze run sets 1 thread for the process: restored after each loop
     med: dict[str, dict[str, dict[str, float]]] = {}
+    batches: dict[str, tuple[int, int]] = {}
     for size, (env_id, obs_dim, act_dim) in sizes.items():
         fns = {}
         for script in scripts:
             mod = importlib.import_module(script)
             args, agent, rb, rng = _agent_and_batch(mod, env_id, obs_dim, act_dim)
+            batches[size] = (args.batch_size, args.hidden_dim)
             gen = torch.Generator().manual_seed(0)
             batch = mod.to_torch(rb.sample(args.batch_size, rng), agent.device)
 
@@ -275,7 +277,9 @@ def bench_agents(reps: int = 15) -> None:
                                                   "fps": kw["num_train_frames"] / seconds}
 
     base = "cic_ddpg" if "cic_ddpg" in scripts else scripts[0]
-    lines = [f"Median of interleaved calls ({4 * reps} at the maze size: square_a defaults, batch 256, hidden 128; "
+    maze_args = batches.get("maze", (None, None))
+    lines = [f"Median of interleaved calls ({4 * reps} at the maze size: square_a defaults, batch {maze_args[0]}, "
+             f"hidden {maze_args[1]}; "
              f"{reps} at the URLB size: walker, batch 1024, hidden 1024), one process, "
              f"{threads} threads (the walker loops too; the maze loops use the scripts' default, 1). Parts are timed "
              "separately on one batch.", ""]
