@@ -277,9 +277,9 @@ def bench_agents(reps: int = 15) -> None:
                                                   "fps": kw["num_train_frames"] / seconds}
 
     base = "cic_ddpg" if "cic_ddpg" in scripts else scripts[0]
-    maze_args = batches.get("maze", (None, None))
-    lines = [f"Median of interleaved calls ({4 * reps} at the maze size: square_a defaults, batch {maze_args[0]}, "
-             f"hidden {maze_args[1]}; "
+    maze_batch, maze_hidden = batches["maze"]
+    lines = [f"Median of interleaved calls ({4 * reps} at the maze size: square_a defaults, batch {maze_batch}, "
+             f"hidden {maze_hidden}; "
              f"{reps} at the URLB size: walker, batch 1024, hidden 1024), one process, "
              f"{threads} threads (the walker loops too; the maze loops use the scripts' default, 1). Parts are timed "
              "separately on one batch.", ""]

@@ -34,10 +34,10 @@ CONFIGS: dict[str, tuple[list[str], str]] = {
     "skill_embedding": ([*OLD, "--mmd-lambda", "10", "--mmd-skill-space", "embedding"],
                         "skill kernel on the learned skill embedding"),
     "lambda30": ([*OLD, "--mmd-lambda", "30"], "larger lambda"),
-    "b128_lambda10": (["--mmd-lambda", "10"], "batch 128 (R = 63), lambda 10"),
-    "b128_lambda10_seed2": (["--mmd-lambda", "10", "--seed", "2"], "the same, seed 2"),
-    "b128_lambda15": ([], "the defaults since session 2: batch 128, lambda 15"),
-    "b128_lambda15_seed2": (["--seed", "2"], "the same, seed 2"),
+    "b128_lambda10": (["--batch-size", "128", "--mmd-lambda", "10"], "batch 128 (R = 63), lambda 10"),
+    "b128_lambda10_seed2": (["--batch-size", "128", "--mmd-lambda", "10", "--seed", "2"], "the same, seed 2"),
+    "b128_lambda15": (["--batch-size", "128", "--mmd-lambda", "15"], "the defaults since session 2"),
+    "b128_lambda15_seed2": (["--batch-size", "128", "--mmd-lambda", "15", "--seed", "2"], "the same, seed 2"),
 }
 
 

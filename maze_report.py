@@ -163,18 +163,19 @@ def mutual_information_bound(final: np.ndarray, seed: int,
     K, M = x.shape[:2]
     if M < 4:
         raise ValueError(f"the information bound needs >= 4 trajectories per skill, got {M}")
+    d = x.shape[-1]
+
+    def mean_log_q(train: np.ndarray, points: np.ndarray, h: float, loo: bool = False) -> float:
+        """E log q(own skill | x) over points (K, n, d), the skill being the first index."""
+        labels = np.repeat(np.arange(K), points.shape[1])
+        return float(kde_log_posterior(train, points.reshape(-1, d), h, loo)[np.arange(len(labels)), labels].mean())
+
     values = []
     a, b = split_masks(K, M, seed)
     for train_mask, test_mask in ((a, b), (b, a)):
-        tr = x[train_mask].reshape(K, -1, x.shape[-1])
-        te = x[test_mask].reshape(K, -1, x.shape[-1])
-        labels_tr = np.repeat(np.arange(K), tr.shape[1])
-        loo = [kde_log_posterior(tr, tr.reshape(-1, x.shape[-1]), h, loo=True)[np.arange(len(labels_tr)), labels_tr]
-               .mean() for h in bandwidths]
-        h = bandwidths[int(np.argmax(loo))]
-        labels_te = np.repeat(np.arange(K), te.shape[1])
-        values.append(math.log(K) + kde_log_posterior(tr, te.reshape(-1, x.shape[-1]), h)[np.arange(len(labels_te)),
-                                                                                          labels_te].mean())
+        tr, te = x[train_mask].reshape(K, -1, d), x[test_mask].reshape(K, -1, d)
+        h = max(bandwidths, key=lambda h: mean_log_q(tr, tr, h, loo=True))
+        values.append(math.log(K) + mean_log_q(tr, te, h))
     return float(np.mean(values))
 
 
@@ -236,7 +237,10 @@ def read_runs(src: Path) -> dict[tuple[str, str], dict[int, dict]]:
             raise ValueError(f"{path}: the folder must be named seed<k>, got {seed_dir!r}") from None
         data = maze_env.load_trajectories(path)
         done = path.parent / "done.json"
-        data["minutes"] = json.loads(done.read_text()).get("time_s", math.nan) / 60 if done.exists() else math.nan
+        try:
+            data["minutes"] = json.loads(done.read_text()).get("time_s", math.nan) / 60 if done.exists() else math.nan
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{done} is not valid JSON: {e}") from e
         if data["meta"].get("layout", maze) != maze:
             raise ValueError(f"{path} holds trajectories of {data['meta']['layout']!r}, not of {maze!r}")
         found.setdefault((maze, method), {})[seed] = data

@@ -85,6 +85,8 @@ class Job:
     complete: bool
     depends_on: str | None = None
     """name of the pretraining job this one needs"""
+    snapshot: Path | None = None
+    """the snapshot a finetuning job loads"""
     status: str = field(default="pending")
 
 
@@ -142,12 +144,12 @@ def build_jobs(a: Args) -> list[Job]:
         common += ["--threads", str(a.threads)]
     jobs: list[Job] = []
     tasks = a.tasks or tuple(t for t in urlb_env.TASKS if urlb_env.domain_of(t) in a.domains)
+    snapshot_frames = sorted({f for f in (100_000, 500_000, 1_000_000) if f < a.pretrain_frames} | {snap})
     for script in a.scripts:
         path = str(ROOT / Path(script).name)
         for seed in a.seeds:
             for domain in a.domains:
                 d = pretrain_dir(a, script, domain, seed)
-                snapshot_frames = sorted({f for f in (100_000, 500_000, 1_000_000) if f < a.pretrain_frames} | {snap})
                 cmd = [sys.executable, path, "--mode", "pretrain", "--env-id", domain, "--seed", str(seed),
                        "--run-dir", str(d), "--num-train-frames", str(a.pretrain_frames),
                        "--snapshot-frames", *map(str, snapshot_frames), *common]
@@ -156,18 +158,17 @@ def build_jobs(a: Args) -> list[Job]:
                     jobs.append(Job(f"pretrain/{domain}/{exp_name(script)}/seed{seed}", cmd, d, complete))
             for task in tasks:
                 domain = urlb_env.domain_of(task)
-                src = pretrain_dir(a, script, domain, seed)
+                snapshot = pretrain_dir(a, script, domain, seed) / f"snapshot_{snap}.pt"
                 d = finetune_dir(a, script, task, seed)
                 cmd = [sys.executable, path, "--mode", "finetune", "--env-id", task, "--seed", str(seed),
-                       "--run-dir", str(d), "--snapshot-path", str(src / f"snapshot_{snap}.pt"),
+                       "--run-dir", str(d), "--snapshot-path", str(snapshot),
                        "--num-train-frames", str(a.finetune_frames), *common]
                 parent = f"pretrain/{domain}/{exp_name(script)}/seed{seed}"
                 if a.stage in ("both", "finetune"):
                     jobs.append(Job(f"finetune/{task}/{exp_name(script)}/seed{seed}", cmd, d,
-                                    (d / "done.json").exists(), parent if a.stage == "both" else None))
+                                    (d / "done.json").exists(), parent if a.stage == "both" else None, snapshot))
     if a.stage == "finetune":  # nothing to wait for: every snapshot must already exist
-        missing = [j.command[j.command.index("--snapshot-path") + 1] for j in jobs if not j.complete and
-                   not Path(j.command[j.command.index("--snapshot-path") + 1]).exists()]
+        missing = [str(j.snapshot) for j in jobs if not j.complete and not j.snapshot.exists()]
         if missing:
             raise FileNotFoundError(f"--stage finetune: {len(missing)} snapshot(s) missing, e.g. {missing[0]}; "
                                     "run the pretraining stage first (or --stage both)")
