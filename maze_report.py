@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import shutil
 import subprocess
 import sys
@@ -86,8 +87,36 @@ def study_runs(seeds: list[int], parts: tuple[str, ...] = PARTS) -> list[Run]:
 # ---------------------------------------------------------------------------------------------
 # Launching
 # ---------------------------------------------------------------------------------------------
+def take_lock(run_dir: Path) -> bool:
+    """Claim a run folder for this process (`launch.lock` holds the pid); False if a live process holds it.
+
+    Two launchers started side by side (say `--seeds 0` and `--seeds 1`, or the same command twice) thus
+    never train the same run at once; a lock left by a killed launcher is taken over."""
+    lock = run_dir / "launch.lock"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                pid = int(lock.read_text().strip() or -1)
+                os.kill(pid, 0)
+                return False  # held by a live process
+            except ProcessLookupError:
+                lock.unlink(missing_ok=True)  # stale: its launcher died
+            except (ValueError, FileNotFoundError):
+                lock.unlink(missing_ok=True)
+            except PermissionError:
+                return False  # a live process of another user
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(f"{os.getpid()}\n")
+        return True
+    return False
+
+
 def launch(run: Run, runs_dir: Path, out_dir: Path, retry_failed: bool, extra: tuple[str, ...]) -> str:
-    """Run (or resume) one training run; returns 'done', 'skipped' or 'failed'."""
+    """Run (or resume) one training run; returns 'done', 'skipped', 'busy' (another launcher has it) or 'failed'."""
     run_dir = runs_dir / run.rel
     failed = run_dir / "failed.json"
     if (run_dir / "done.json").exists():
@@ -95,7 +124,16 @@ def launch(run: Run, runs_dir: Path, out_dir: Path, retry_failed: bool, extra: t
         return "skipped"
     if failed.exists() and not retry_failed:
         return "failed"
-    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    if not take_lock(run_dir):
+        print(f"busy {run.rel}: another launcher is training it", flush=True)
+        return "busy"
+    try:
+        return _train(run, run_dir, failed, out_dir, runs_dir, extra)
+    finally:
+        (run_dir / "launch.lock").unlink(missing_ok=True)
+
+
+def _train(run: Run, run_dir: Path, failed: Path, out_dir: Path, runs_dir: Path, extra: tuple[str, ...]) -> str:
     failed.unlink(missing_ok=True)
     cmd = [sys.executable, str(ROOT / run.script), "--env-id", run.maze, "--seed", str(run.seed),
            "--run-dir", str(run_dir), "--threads", "1", "--no-progress", "--resume", "--checkpoint-every", "25000",
@@ -106,7 +144,6 @@ def launch(run: Run, runs_dir: Path, out_dir: Path, retry_failed: bool, extra: t
         rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT).returncode
     if rc != 0:
         tail = log_path.read_text().splitlines()[-15:]
-        run_dir.mkdir(parents=True, exist_ok=True)
         failed.write_text(json.dumps({"returncode": rc, "command": cmd, "log_tail": tail}, indent=2) + "\n")
         print(f"FAILED {run.rel} (exit {rc}); see {log_path}", flush=True)
         return "failed"
@@ -390,6 +427,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", type=Path, default=OUT, help="figures, tables and copied trajectories")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--part", choices=PARTS, nargs="+", default=list(PARTS))
+    p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                   help="launch only these methods (e.g. cic husd_lambda0; default: all of the study's)")
     p.add_argument("--workers", type=int, default=2, help="runs at a time (1 torch thread each)")
     p.add_argument("--retry-failed", action="store_true", help="rerun runs that failed before")
     p.add_argument("--num-train-frames", type=int, default=None,
@@ -402,10 +441,19 @@ def main(argv: list[str] | None = None) -> None:
     if a.launch:
         extra = () if a.num_train_frames is None else ("--num-train-frames", str(a.num_train_frames))
         todo = study_runs(a.seeds, tuple(a.part))
+        if a.methods is not None:
+            known = sorted({r.method for r in study_runs([0])})
+            unknown = sorted(set(a.methods) - set(known))
+            if unknown:
+                p.error(f"unknown --methods {unknown}; the study's methods are {known}")
+            todo = [r for r in todo if r.method in a.methods]
+            if not todo:
+                p.error(f"--methods {a.methods} has no runs in --part {a.part}")
         with ThreadPoolExecutor(max_workers=a.workers) as pool:
             status = list(pool.map(lambda r: launch(r, a.runs_dir, a.out, a.retry_failed, extra), todo))
         failed = [str(r.rel) for r, s in zip(todo, status, strict=True) if s == "failed"]
         print(f"{len(todo)} runs: {status.count('done')} trained, {status.count('skipped')} already done, "
+              f"{status.count('busy')} busy in another launcher, "
               f"{len(failed)} failed {failed if failed else ''}")
     src = a.runs_from or a.out
     try:

@@ -156,6 +156,36 @@ def test_launch_skips_resumes_and_records_failure(tmp_path):
     assert not (runs_dir / "square_a" / "husd" / "seed0" / "failed.json").exists()
 
 
+def test_launch_lock_keeps_two_launchers_apart(tmp_path):
+    import os
+    import subprocess
+    import sys
+    run = maze_report.Run("square_a", "cic", 0)
+    run_dir = tmp_path / "runs" / run.rel
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        run_dir.mkdir(parents=True)
+        (run_dir / "launch.lock").write_text(f"{holder.pid}\n")  # a live launcher holds the run
+        assert maze_report.launch(run, tmp_path / "runs", tmp_path / "out", False, ("--bad-flag",)) == "busy"
+        assert not (run_dir / "failed.json").exists() and (run_dir / "launch.lock").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert maze_report.take_lock(run_dir)  # its launcher died: the stale lock is taken over
+    assert (run_dir / "launch.lock").read_text().strip() == str(os.getpid())
+    assert not maze_report.take_lock(run_dir)  # now held by this live process
+
+
+def test_launch_methods_filter_rejects_unknown(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        maze_report.main(["--launch", "--methods", "dads", "--runs-dir", str(tmp_path), "--out", str(tmp_path)])
+    assert "unknown --methods ['dads']" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        maze_report.main(["--launch", "--methods", "cic_30skills", "--part", "lambda", "--runs-dir", str(tmp_path),
+                          "--out", str(tmp_path)])
+    assert "has no runs" in capsys.readouterr().err
+
+
 # ---------------------------------------------------------------------------------------------
 # urlb_report.py
 # ---------------------------------------------------------------------------------------------
