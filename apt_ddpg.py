@@ -613,6 +613,7 @@ def main(args: Args) -> dict:
 
     # State of the loop
     step, episode, next_ckpt = 0, 0, args.checkpoint_every or None
+    elapsed_before = 0.0  # training seconds of earlier processes of this run (None: not recorded)
     candidates = sweep_skills(args) if args.mode == "finetune" else np.zeros((0, args.skill_dim), np.float32)
     sweep_scores = np.zeros(len(candidates))
     chosen_skill = None
@@ -623,6 +624,7 @@ def main(args: Args) -> dict:
         rng.bit_generator.state = checkpoint["rng"]
         gen.set_state(checkpoint["gen"])
         step, episode = checkpoint["step"], checkpoint["episode"]
+        elapsed_before = checkpoint.get("elapsed_s")  # absent in checkpoints written before it was kept
         sweep_scores = checkpoint["sweep_scores"]
         chosen_skill = checkpoint["chosen_skill"]
         next_ckpt = checkpoint["next_ckpt"]
@@ -673,7 +675,9 @@ def main(args: Args) -> dict:
                      "rng_eval": rng_eval.bit_generator.state, "gen_eval": gen_eval.get_state(),
                      "env_rng": env.unwrapped.rng_state(),
                      "eval_env_rng": None if eval_env is None else eval_env.unwrapped.rng_state(),
-                     "sweep_scores": sweep_scores, "chosen_skill": chosen_skill}, ckpt_path)
+                     "sweep_scores": sweep_scores, "chosen_skill": chosen_skill,
+                     "elapsed_s": None if elapsed_before is None else elapsed_before + time.time() - start_time},
+                    ckpt_path)
 
     def log_eval(frame: int) -> None:
         def skill_fn():
@@ -772,7 +776,10 @@ def main(args: Args) -> dict:
     bar.close()
     check_finite(sums, step)
 
-    result: dict = {"frames": step, "time_s": time.time() - start_time}
+    # time_s: the whole run across resumes (None if an earlier process did not record its share)
+    this_process = time.time() - start_time
+    result: dict = {"frames": step, "time_s": None if elapsed_before is None else elapsed_before + this_process,
+                    "time_s_this_process": this_process}
     if args.mode == "pretrain":
         save_snapshot(step)
     if args.is_maze:

@@ -67,8 +67,9 @@ def report() -> None:
             (OUT / name).mkdir(exist_ok=True)
             shutil.copy2(RUNS / name / f, OUT / name / f)
         shown = " ".join(flags) or "(none)"
+        minutes = "-" if m["time_s"] is None else f"{m['time_s'] / 60:.1f}"  # None: a resume lost a share
         table.append(f"| {name} | `{shown}` | {what} | {m['coverage_0.5']:.2f} | {m['coverage_0.1']:.2f} | "
-                     f"{m['final_state_accuracy']:.2f} | {m['trajectory_accuracy']:.2f} | {m['time_s'] / 60:.1f} |")
+                     f"{m['final_state_accuracy']:.2f} | {m['trajectory_accuracy']:.2f} | {minutes} |")
     (OUT / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
     text = "\n".join(["HUSD on square_a, seed 1 unless the flags say otherwise, 125,000 frames, 20 sampled "
                       "trajectories per skill, chance accuracy "

@@ -275,9 +275,10 @@ def read_runs(src: Path) -> dict[tuple[str, str], dict[int, dict]]:
         data = maze_env.load_trajectories(path)
         done = path.parent / "done.json"
         try:
-            data["minutes"] = json.loads(done.read_text()).get("time_s", math.nan) / 60 if done.exists() else math.nan
+            time_s = json.loads(done.read_text()).get("time_s") if done.exists() else None
         except json.JSONDecodeError as e:
             raise ValueError(f"{done} is not valid JSON: {e}") from e
+        data["minutes"] = math.nan if time_s is None else time_s / 60  # None: a resume lost the earlier share
         if data["meta"].get("layout", maze) != maze:
             raise ValueError(f"{path} holds trajectories of {data['meta']['layout']!r}, not of {maze!r}")
         found.setdefault((maze, method), {})[seed] = data
@@ -367,8 +368,9 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
              "posterior, held out (at most ln K = 2.30 nats for 10 skills, 3.40 for 30). MMD-Agg: largest "
              "per-bandwidth MMD^2 between (final state, skill) pairs and pairs with shuffled skills; "
              "'rejects' counts the seeds where the test rejects independence at level 0.05. Minutes: mean wall-clock "
-             "time of a run's last process (a resumed run counts only the part after its resume; runs shared the "
-             "2 cores with at least one other run, one thread each).", ""]
+             "training time of a run, summed over its resumes (a run whose done.json lacks `time_s_this_process` "
+             "was written by the scripts of 2026-12-12 or earlier and counts only its last process); runs shared "
+             "the 2 cores with at least one other run, one thread each.", ""]
     for (maze, method), seeds in sorted(runs.items()):
         metrics = {s: trajectory_metrics(d["positions"].astype(np.float64), maze, s) for s, d in seeds.items()}
         frames = sorted({d["meta"].get("frames") for d in seeds.values()}, key=str)

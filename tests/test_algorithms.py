@@ -147,7 +147,9 @@ def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     monkeypatch.setattr(maze_env.MazeEnv, "step", real_step)
     ckpt = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)
     assert ckpt["step"] == 600  # checkpoints at 300 and 600 frames (episode ends), the crash at 780
-    run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)
+    res = run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)
+    # the run's time adds the first process's share (up to its last checkpoint) to the resumed one's
+    assert ckpt["elapsed_s"] > 0 and res["time_s"] == pytest.approx(ckpt["elapsed_s"] + res["time_s_this_process"])
     a, b = params(tmp_path / "full" / "snapshot_1000.pt"), params(tmp_path / "split" / "snapshot_1000.pt")
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     # a finished run resumed again does nothing
