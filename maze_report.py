@@ -152,6 +152,36 @@ def _train(run: Run, run_dir: Path, failed: Path, out_dir: Path, runs_dir: Path,
     return "done"
 
 
+def run_state(run: Run, runs_dir: Path) -> str:
+    """One line on where a run stands: done, failed, training (locked), at a checkpoint, or not started."""
+    run_dir = runs_dir / run.rel
+    if (run_dir / "done.json").exists():
+        return "done"
+    if (run_dir / "failed.json").exists():
+        return "failed (see failed.json; --retry-failed reruns it)"
+    lock = run_dir / "launch.lock"
+    training = False
+    if lock.exists():
+        try:
+            os.kill(int(lock.read_text().strip()), 0)
+            training = True
+        except (ValueError, ProcessLookupError, FileNotFoundError):
+            pass
+        except PermissionError:
+            training = True
+    ckpt = run_dir / "checkpoint.pt"
+    where = ""
+    if ckpt.exists():
+        try:
+            step = torch.load(ckpt, map_location="cpu", weights_only=False)["step"]
+            where = f"checkpoint at {step:,} frames"
+        except Exception as e:  # a checkpoint being written, or corrupt: say so, do not stop the listing
+            where = f"unreadable checkpoint ({type(e).__name__})"
+    if training:
+        return "training" + (f", last {where}" if where else "")
+    return f"interrupted, {where}" if where else "not started"
+
+
 def collect(run: Run, runs_dir: Path, out_dir: Path) -> None:
     """Copy a finished run's trajectories, metrics, picture and config into the results tree."""
     src, dst = runs_dir / run.rel, out_dir / run.rel
@@ -422,6 +452,7 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     p.add_argument("--launch", action="store_true", help="train the missing runs first (skip done, resume the rest)")
+    p.add_argument("--status", action="store_true", help="list where each run of the grid stands, then stop")
     p.add_argument("--runs-from", type=Path, default=None,
                    help="read trajectories from DIR/<maze>/<method>/seed<k>/ (default: results/maze, the committed "
                         "copies; with --launch: runs/maze)")
@@ -440,6 +471,14 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"--workers must be >= 1, got {a.workers}")
     if any(s < 0 for s in a.seeds):
         p.error(f"--seeds must be non-negative, got {a.seeds}")
+    if a.status:
+        todo = study_runs(a.seeds, tuple(a.part))
+        states = [run_state(r, a.runs_dir) for r in todo]
+        for r, st in zip(todo, states, strict=True):
+            print(f"{str(r.rel):40s} {st}")
+        n_done = sum(st == "done" for st in states)
+        print(f"{n_done}/{len(todo)} runs done under {a.runs_dir}")
+        return
     if a.launch:
         extra = () if a.num_train_frames is None else ("--num-train-frames", str(a.num_train_frames))
         todo = study_runs(a.seeds, tuple(a.part))

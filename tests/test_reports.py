@@ -168,12 +168,19 @@ def test_launch_lock_keeps_two_launchers_apart(tmp_path):
         (run_dir / "launch.lock").write_text(f"{holder.pid}\n")  # a live launcher holds the run
         assert maze_report.launch(run, tmp_path / "runs", tmp_path / "out", False, ("--bad-flag",)) == "busy"
         assert not (run_dir / "failed.json").exists() and (run_dir / "launch.lock").exists()
+        assert maze_report.run_state(run, tmp_path / "runs") == "training"
     finally:
         holder.kill()
         holder.wait()
     assert maze_report.take_lock(run_dir)  # its launcher died: the stale lock is taken over
     assert (run_dir / "launch.lock").read_text().strip() == str(os.getpid())
     assert not maze_report.take_lock(run_dir)  # now held by this live process
+    (run_dir / "launch.lock").unlink()
+    (run_dir / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    assert maze_report.run_state(run, tmp_path / "runs").startswith("interrupted, unreadable checkpoint")
+    assert maze_report.run_state(maze_report.Run("square_a", "cic", 1), tmp_path / "runs") == "not started"
+    (run_dir / "done.json").write_text("{}")
+    assert maze_report.run_state(run, tmp_path / "runs") == "done"
 
 
 def test_launch_methods_filter_rejects_unknown(tmp_path, capsys):
