@@ -7,12 +7,13 @@
 The study: HUSD, CIC, BeCL and APT on square_a and square_tree (10 skills; APT has no skills, its 10
 "skills" are 10 groups of 20 rollouts of the same policy), HUSD and CIC on square_tree with 30 skills,
 and HUSD's lambda in {0, 10, 1e2, 1e3, 1e4, 1e5} (the paper's values; the default, 15, is the `husd` run)
-on square_a; 3 seeds (0, 1, 2) each, the paper's budget
+on square_a, and HUSD and CIC at batch 256 on square_a (does the shared maze batch of 128 decide the
+comparison?); 3 seeds (0, 1, 2) each, the paper's budget
 (2,500 episodes x 50 steps), every script with its default maze settings. Each run is
 `runs/maze/<maze>/<method>/seed<k>/`; a finished run (done.json) is skipped, an interrupted one is
 resumed from its checkpoint, and a failed one (its exit code and log tail in failed.json) is skipped
 until `--retry-failed`. So the same command can be repeated after any interruption. `--seeds 0` or
-`--part core|tree30|lambda` launches a subset; the order is seed by seed so that the first seed of every
+`--part core|tree30|lambda|batch256` or `--methods cic ...` launches a subset; the order is seed by seed so that the first seed of every
 panel finishes first.
 
 Every number comes from the sampled trajectories (exploration noise on) that each run writes, copied to
@@ -51,7 +52,7 @@ MAZES = ("square_a", "square_tree")
 LAMBDAS = (0, 10, 100, 1000, 10000, 100000)
 DEFAULT_LAMBDA = 15  # husd_ddpg.py's default: the `husd` run, shown in the ablation beside the paper's values
 PAPER_FRAMES = 125_000
-PARTS = ("core", "tree30", "lambda")
+PARTS = ("core", "tree30", "lambda", "batch256")
 
 
 @dataclass(frozen=True)
@@ -81,6 +82,8 @@ def study_runs(seeds: list[int], parts: tuple[str, ...] = PARTS) -> list[Run]:
                      for lam in LAMBDAS if lam != DEFAULT_LAMBDA]
         if "tree30" in parts:
             runs += [Run("square_tree", f"{m}_30skills", seed, ("--skill-dim", "30")) for m in ("husd", "cic")]
+        if "batch256" in parts:  # does the shared maze batch (128) decide the comparison? (CIC collapsed once)
+            runs += [Run("square_a", f"{m}_batch256", seed, ("--batch-size", "256")) for m in ("husd", "cic")]
     return runs
 
 
@@ -428,6 +431,10 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
             lam_rows[f"lambda = {lam:g}" + (" (husd)" if lam == DEFAULT_LAMBDA else "")] = summary["aggregate"][key]
     if lam_rows:
         lines += table("HUSD's lambda on square_a", lam_rows)
+    batch_rows = {f"{m}, batch {b}": summary["aggregate"][key] for m in ("husd", "cic") for b, key in
+                  ((128, f"square_a/{m}"), (256, f"square_a/{m}_batch256")) if key in summary["aggregate"]}
+    if any("256" in k for k in batch_rows):
+        lines += table("Batch size on square_a (the scripts' default is 128)", batch_rows)
     reduced = sorted(k for k, a in summary["aggregate"].items() if a.get("reduced_budget"))
     if reduced:
         lines += [f"Reduced budget (not the paper's {PAPER_FRAMES:,} frames): {', '.join(reduced)}.", ""]

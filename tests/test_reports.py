@@ -92,6 +92,7 @@ def test_report_end_to_end(tmp_path):
         write_run(src, "square_a", "husd", s, clustered(seed=s))
         write_run(src, "square_a", "cic", s, maze_env.random_walk("square_a", 200, 50, seed=s).reshape(10, 20, 51, 2))
         write_run(src, "square_a", "husd_lambda100", s, clustered(seed=s + 5))
+    write_run(src, "square_a", "cic_batch256", 0, clustered(seed=9))
     write_run(src, "square_tree", "husd_30skills", 0, clustered(K=30, layout="square_tree"), frames=2000)
     summary = maze_report.report(src, out)
     agg = summary["aggregate"]
@@ -102,6 +103,9 @@ def test_report_end_to_end(tmp_path):
     text = (out / "tables.md").read_text()
     assert "### square_a, 10 skills" in text and "lambda = 15 (husd)" in text and "lambda = 100 " in text
     assert "Reduced budget" in text and "square_tree/husd_30skills" in text
+    batch = text.split("### Batch size on square_a")[1]
+    assert "| cic, batch 128 | 2 |" in batch and "| cic, batch 256 | 1 |" in batch
+    assert "| husd, batch 128 | 2 |" in batch and "husd, batch 256" not in batch
     for f in ("figure_methods.png", "figure_30skills.png", "figure_lambda.png", "summary.json"):
         assert (out / f).stat().st_size > 0
     assert (out / "square_a" / "husd" / "seed1" / "trajectories.npz").exists()  # copied beside the tables
@@ -130,11 +134,13 @@ def test_report_errors(tmp_path):
 
 def test_study_grid():
     runs = maze_report.study_runs([0, 1, 2])
-    assert len(runs) == 3 * (8 + 6 + 2)  # the default lambda (15) is not one of the paper's six
+    assert len(runs) == 3 * (8 + 6 + 2 + 2)  # the default lambda (15) is not one of the paper's six
     names = {(r.maze, r.method) for r in runs}
     assert ("square_a", "husd_lambda100000") in names and ("square_a", "husd_lambda10") in names
     assert ("square_tree", "cic_30skills") in names
-    assert [r.seed for r in runs[:16]] == [0] * 16  # seed 0 of every panel first
+    assert [r.seed for r in runs[:18]] == [0] * 18  # seed 0 of every panel first
+    assert ("square_a", "cic_batch256") in names
+    assert next(r for r in runs if r.method == "cic_batch256").flags == ("--batch-size", "256")
     assert {r.script for r in runs} == set(maze_report.SCRIPTS.values())
 
 
