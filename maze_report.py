@@ -8,13 +8,12 @@ The study: HUSD, CIC, BeCL and APT on square_a and square_tree (10 skills; APT h
 "skills" are 10 groups of 20 rollouts of the same policy), HUSD and CIC on square_tree with 30 skills,
 and HUSD's lambda in {0, 10, 1e2, 1e3, 1e4, 1e5} (the paper's values; the default, 15, is the `husd` run)
 on square_a, and HUSD and CIC at batch 256 on square_a (does the shared maze batch of 128 decide the
-comparison?); 3 seeds (0, 1, 2) each, the paper's budget
-(2,500 episodes x 50 steps), every script with its default maze settings. Each run is
-`runs/maze/<maze>/<method>/seed<k>/`; a finished run (done.json) is skipped, an interrupted one is
-resumed from its checkpoint, and a failed one (its exit code and log tail in failed.json) is skipped
-until `--retry-failed`. So the same command can be repeated after any interruption. `--seeds 0` or
-`--part core|tree30|lambda|batch256` or `--methods cic ...` launches a subset; the order is seed by seed so that the first seed of every
-panel finishes first.
+comparison?); 3 seeds (0, 1, 2) each, the paper's budget (2,500 episodes x 50 steps), every script with
+its default maze settings. Each run is `runs/maze/<maze>/<method>/seed<k>/`; a finished run (done.json)
+is skipped, an interrupted one is resumed from its checkpoint, and a failed one (its exit code and log
+tail in failed.json) is skipped until `--retry-failed`. So the same command can be repeated after any
+interruption. `--seeds 0`, `--part core|tree30|lambda|batch256` or `--methods cic ...` launches a
+subset; the order is seed by seed so that the first seed of every panel finishes first.
 
 Every number comes from the sampled trajectories (exploration noise on) that each run writes, copied to
 `results/maze/<maze>/<method>/seed<k>/trajectories.npz`:
