@@ -47,6 +47,7 @@ ROOT = Path(__file__).resolve().parent
 RUNS = ROOT / "runs" / "maze"
 OUT = ROOT / "results" / "maze"
 SCRIPTS = {"husd": "husd_ddpg.py", "cic": "cic_ddpg.py", "becl": "becl_ddpg.py", "apt": "apt_ddpg.py"}
+NAMES = {"husd": "HUSD", "cic": "CIC", "becl": "BeCL", "apt": "APT"}  # as the papers write them
 MAZES = ("square_a", "square_tree")
 LAMBDAS = (0, 10, 100, 1000, 10000, 100000)
 DEFAULT_LAMBDA = 15  # husd_ddpg.py's default: the `husd` run, shown in the ablation beside the paper's values
@@ -443,9 +444,9 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
     def seed_data(maze: str, method: str) -> dict | None:
         return runs.get((maze, method), {}).get(figure_seed)
 
-    figure([(f"{m.upper()}, {maze}", maze, seed_data(maze, m)) for maze in MAZES for m in SCRIPTS], len(SCRIPTS),
+    figure([(f"{NAMES[m]}, {maze}", maze, seed_data(maze, m)) for maze in MAZES for m in SCRIPTS], len(SCRIPTS),
            out / "figure_methods.png", figure_seed)
-    figure([(f"{m.upper()}, 30 skills", "square_tree", seed_data("square_tree", f"{m}_30skills"))
+    figure([(f"{NAMES[m]}, 30 skills", "square_tree", seed_data("square_tree", f"{m}_30skills"))
             for m in ("husd", "cic")], 2, out / "figure_30skills.png", figure_seed)
     figure([(f"lambda = {lam:g}", "square_a", seed_data("square_a", "husd" if lam == DEFAULT_LAMBDA
                                                          else f"husd_lambda{lam}")) for lam in LAMBDAS],
