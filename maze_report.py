@@ -155,6 +155,49 @@ def _train(run: Run, run_dir: Path, failed: Path, out_dir: Path, runs_dir: Path,
     return "done"
 
 
+def resolved_config(run: Run, extra: tuple[str, ...] = ()) -> dict:
+    """The settings the study's command for `run` resolves to (the script's own defaults filled in)."""
+    import importlib
+
+    import tyro
+
+    mod = importlib.import_module(run.script.removesuffix(".py"))
+    args = tyro.cli(mod.Args, args=["--env-id", run.maze, "--seed", str(run.seed), *run.flags, *extra])
+    args, _ = mod.resolve(args)
+    return {k: v for k, v in vars(args).items() if k not in mod.RUN_CONTROL_FLAGS}
+
+
+def adopt(src: Path, rel: str, runs_dir: Path, out_dir: Path, extra: tuple[str, ...] = ()) -> Run:
+    """Take a finished run made elsewhere (e.g. by husd_maze_choices.py) as the study's run `rel`
+    (<maze>/<method>/seed<k>), after checking that its config.json holds exactly the settings the study
+    would have used: the runs are deterministic, so training again would give the same trajectories."""
+    seed = rel.rstrip("/").rsplit("/seed", 1)[-1]
+    run = next((r for r in study_runs([int(seed)]) if str(r.rel) == rel.rstrip("/")), None) if seed.isdigit() else None
+    if run is None:
+        raise ValueError(f"--adopt: {rel!r} is not a run of the study; write it as <maze>/<method>/seed<k>, "
+                         f"e.g. square_a/husd/seed2")
+    for name in ("done.json", "config.json", "trajectories.npz"):
+        if not (src / name).exists():
+            raise FileNotFoundError(f"--adopt: {src} has no {name}: only a finished run can be adopted")
+    dest = runs_dir / run.rel
+    if dest.exists() and any(dest.iterdir()):
+        raise FileExistsError(f"--adopt: {dest} already holds a run; it is left as it is")
+    try:
+        saved = json.loads((src / "config.json").read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{src / 'config.json'} is not valid JSON: {e}") from e
+    want = json.loads(json.dumps(resolved_config(run, extra), default=str))  # as config.json writes it
+    differ = {k: (saved.get(k), v) for k, v in want.items() if saved.get(k) != v}
+    if differ:
+        raise ValueError(f"--adopt: {src} was not made with the study's settings for {rel}: "
+                         + ", ".join(f"{k} = {a!r} there, {b!r} here" for k, (a, b) in differ.items()))
+    shutil.copytree(src, dest, dirs_exist_ok=True)
+    note = {"source": str(src.resolve()), "git_commit": saved.get("git_commit"), "checked": sorted(want)}
+    (dest / "adopted_from.json").write_text(json.dumps(note, indent=2) + "\n")
+    collect(run, runs_dir, out_dir)
+    return run
+
+
 def run_state(run: Run, runs_dir: Path) -> str:
     """One line on where a run stands: done, failed, training (locked), at a checkpoint, or not started."""
     run_dir = runs_dir / run.rel
@@ -191,7 +234,7 @@ def collect(run: Run, runs_dir: Path, out_dir: Path) -> None:
     if src.resolve() == dst.resolve():
         return
     dst.mkdir(parents=True, exist_ok=True)
-    for name in ("trajectories.npz", "metrics.json", "skills.png", "config.json", "done.json"):
+    for name in ("trajectories.npz", "metrics.json", "skills.png", "config.json", "done.json", "adopted_from.json"):
         if (src / name).exists():
             shutil.copy2(src / name, dst / name)
 
@@ -459,6 +502,9 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     p.add_argument("--launch", action="store_true", help="train the missing runs first (skip done, resume the rest)")
+    p.add_argument("--adopt", nargs=2, metavar=("SRC", "RUN"), default=None,
+                   help="take the finished run folder SRC as the study's run RUN (<maze>/<method>/seed<k>) if its "
+                        "config.json matches the study's settings exactly, then stop")
     p.add_argument("--status", action="store_true", help="list where each run of the grid stands, then stop")
     p.add_argument("--runs-from", type=Path, default=None,
                    help="read trajectories from DIR/<maze>/<method>/seed<k>/ (default: results/maze, the committed "
@@ -478,6 +524,14 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"--workers must be >= 1, got {a.workers}")
     if any(s < 0 for s in a.seeds):
         p.error(f"--seeds must be non-negative, got {a.seeds}")
+    extra = () if a.num_train_frames is None else ("--num-train-frames", str(a.num_train_frames))
+    if a.adopt:
+        try:
+            run = adopt(Path(a.adopt[0]), a.adopt[1], a.runs_dir, a.out, extra)
+        except (FileNotFoundError, FileExistsError, ValueError) as e:
+            sys.exit(f"error: {e}")
+        print(f"adopted {a.adopt[0]} as {run.rel} (settings checked)")
+        return
     if a.status:
         todo = study_runs(a.seeds, tuple(a.part))
         states = [run_state(r, a.runs_dir) for r in todo]
@@ -487,7 +541,6 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{n_done}/{len(todo)} runs done under {a.runs_dir}")
         return
     if a.launch:
-        extra = () if a.num_train_frames is None else ("--num-train-frames", str(a.num_train_frames))
         todo = study_runs(a.seeds, tuple(a.part))
         if a.methods is not None:
             known = sorted({r.method for r in study_runs([0])})

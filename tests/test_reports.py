@@ -162,6 +162,33 @@ def test_launch_skips_resumes_and_records_failure(tmp_path):
     assert not (runs_dir / "square_a" / "husd" / "seed0" / "failed.json").exists()
 
 
+def test_adopt_checks_the_settings_before_copying(tmp_path):
+    made, runs_dir, out = tmp_path / "made", tmp_path / "runs", tmp_path / "out"
+    tiny = ("--num-train-frames", "300", "--num-seed-frames", "100", "--batch-size", "32", "--hidden-dim", "16",
+            "--num-eval-trajectories", "4")
+    assert maze_report.launch(maze_report.Run("square_a", "husd", 1, ("--mmd-lambda", "100")), made, out, False,
+                              tiny) == "done"
+    src = made / "square_a" / "husd" / "seed1"
+    with pytest.raises(ValueError, match="num_train_frames = 300 there, 125000 here"):
+        maze_report.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out)  # not the study's budget
+    with pytest.raises(ValueError, match="mmd_lambda = 100.0 there, 15.0 here"):
+        maze_report.adopt(src, "square_a/husd/seed1", runs_dir, out, tiny)
+    with pytest.raises(ValueError, match="not a run of the study"):
+        maze_report.adopt(src, "square_a/husd_lambda7/seed1", runs_dir, out, tiny)
+    assert not runs_dir.exists()  # nothing copied on a mismatch
+    run = maze_report.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out, tiny)
+    dest = runs_dir / run.rel
+    assert (dest / "done.json").read_text() == (src / "done.json").read_text()
+    assert json.loads((dest / "adopted_from.json").read_text())["source"] == str(src.resolve())
+    assert (out / run.rel / "trajectories.npz").exists()
+    assert maze_report.launch(run, runs_dir, out, False, tiny) == "skipped"  # the launcher takes it as done
+    with pytest.raises(FileExistsError):
+        maze_report.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out, tiny)
+    (src / "done.json").unlink()
+    with pytest.raises(FileNotFoundError, match="only a finished run"):
+        maze_report.adopt(src, "square_a/husd_lambda100/seed2", runs_dir, out, tiny)
+
+
 def test_launch_lock_keeps_two_launchers_apart(tmp_path):
     import os
     import subprocess
