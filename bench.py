@@ -243,8 +243,10 @@ def bench_agents(reps: int = 15) -> None:
     threads = torch.get_num_threads()  # a maze run sets 1 thread for the process: restored after each loop
     med: dict[str, dict[str, dict[str, float]]] = {}
     batches: dict[str, tuple[int, int]] = {}
+    mm_a, mm_b = torch.randn(1024, 1024), torch.randn(1024, 1024)
+    yardstick: dict[str, float] = {}  # seconds of one float32 1024^3 matmul, interleaved with the updates
     for size, (env_id, obs_dim, act_dim) in sizes.items():
-        fns = {}
+        fns = {"yardstick/matmul": lambda: mm_a @ mm_b}  # the machine's drift is measured in the same rounds
         for script in scripts:
             mod = importlib.import_module(script)
             args, agent, rb, rng = _agent_and_batch(mod, env_id, obs_dim, act_dim)
@@ -259,6 +261,7 @@ def bench_agents(reps: int = 15) -> None:
             for part, fn in agent.bench_parts(batch, gen).items():
                 fns[f"{script}/{part}"] = fn
         m = interleaved_medians(fns, reps if size == "urlb" else 4 * reps)
+        yardstick[size] = m.pop("yardstick/matmul")
         med[size] = {s: {k.split("/", 1)[1]: v for k, v in m.items() if k.startswith(s + "/")} for s in scripts}
 
     # whole pretraining loops (env, acting, replay, updates), maze and walker, in frames per second
@@ -284,21 +287,27 @@ def bench_agents(reps: int = 15) -> None:
              f"{threads} threads (the walker loops too; the maze loops use the scripts' default, 1). Parts are timed "
              "separately on one batch.", ""]
     for size in sizes:
-        lines += [f"**{size} size**", "", "| script | update ms | updates/s | vs " + base + " | parts (ms) |",
-                  "|---|---|---|---|---|"]
+        gflops = 2 * 1024**3 / yardstick[size] / 1e9
+        lines += [f"**{size} size** (yardstick in the same rounds: {yardstick[size] * 1e3:.1f} ms per float32 "
+                  f"1024^3 matmul, {gflops:.0f} GFLOP/s)", "",
+                  "| script | update ms | updates/s | vs " + base + " | update / matmul | parts (ms) |",
+                  "|---|---|---|---|---|---|"]
         for script in scripts:
             m = med[size][script]
             parts = ", ".join(f"{k} {v * 1e3:.1f}" for k, v in m.items() if k != "update")
             lines.append(f"| {script} | {m['update'] * 1e3:.1f} | {1 / m['update']:.1f} | "
-                         f"{m['update'] / med[size][base]['update']:.2f} | {parts} |")
-        lines.append("")
+                         f"{m['update'] / med[size][base]['update']:.2f} | {m['update'] / yardstick[size]:.1f} | "
+                         f"{parts} |")
+        lines += ["", "(update / matmul: the update's cost in yardstick matmuls, which drifts less with the "
+                  "machine's speed than milliseconds do)", ""]
     lines += ["Whole pretraining loops (environment, acting, replay and updates; the first frames are random "
               "seeding without updates, so the rate is an upper bound of the steady state):", "",
               "| script | maze: frames, s, frames/s | walker: frames, s, frames/s |", "|---|---|---|"]
     for script, ls in loops.items():
         cells = [f"{v['frames']}, {v['seconds']:.1f}, {v['fps']:.0f}" for v in ls.values()]
         lines.append(f"| {script} | {' | '.join(cells)} |")
-    write("agents", {"reps": reps, "median_s": med, "loops": loops}, "\n".join(lines))
+    write("agents", {"reps": reps, "median_s": med, "yardstick_matmul_s": yardstick, "loops": loops},
+          "\n".join(lines))
 
 
 SECTIONS: dict[str, Callable[[], None]] = {"mmd": bench_mmd, "maze": bench_maze, "urlb": bench_urlb,

@@ -266,22 +266,29 @@ def kde_log_posterior(train: np.ndarray, test: np.ndarray, h: float, loo: bool =
 
 
 def mutual_information_bound(final: np.ndarray, seed: int,
-                             bandwidths: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6)) -> float:
-    """Barber-Agakov lower bound on I(final state; skill) in nats: log K + E log q(z | s), with q the
-    posterior of per-skill kernel density estimates (bandwidth chosen by leave-one-out likelihood on the
-    training half), evaluated on held-out trajectories, 2-fold over trajectory indices and averaged. At
-    most log K; close to 0 when final states say nothing about the skill; it can fall below 0 when q is
-    badly calibrated on new data (a bound of no use, not a negative information)."""
+                             bandwidths: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6),
+                             floor: float = 0.01) -> float:
+    """Barber-Agakov lower bound on I(final state; skill) in nats: log K + E log q(z | s), evaluated on
+    held-out trajectories, 2-fold over trajectory indices and averaged. q is the posterior of per-skill
+    Gaussian kernel density estimates (bandwidth chosen by the leave-one-out posterior likelihood on the
+    training half), mixed with the uniform posterior: q = (1 - floor) q_kde + floor / K. Any q gives a
+    valid bound; the floor keeps one held-out point that lands off its skill's tight training cluster
+    from costing hundreds of nats (seen on HUSD runs with a kernel 0.02 wide), and costs at most
+    -log(1 - floor), 0.01 nats, when the skills are perfectly separated. At most log K; close to 0 when
+    final states say nothing about the skill."""
     x = np.asarray(final, dtype=np.float64)
     K, M = x.shape[:2]
     if M < 4:
         raise ValueError(f"the information bound needs >= 4 trajectories per skill, got {M}")
+    if not 0 < floor < 1:
+        raise ValueError(f"floor must be in (0, 1), got {floor}")
     d = x.shape[-1]
 
     def mean_log_q(train: np.ndarray, points: np.ndarray, h: float, loo: bool = False) -> float:
         """E log q(own skill | x) over points (K, n, d), the skill being the first index."""
         labels = np.repeat(np.arange(K), points.shape[1])
-        return float(kde_log_posterior(train, points.reshape(-1, d), h, loo)[np.arange(len(labels)), labels].mean())
+        log_kde = kde_log_posterior(train, points.reshape(-1, d), h, loo)[np.arange(len(labels)), labels]
+        return float(np.logaddexp(math.log1p(-floor) + log_kde, math.log(floor / K)).mean())
 
     values = []
     a, b = split_masks(K, M, seed)

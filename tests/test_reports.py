@@ -65,6 +65,28 @@ def test_information_bound_separated_and_independent():
         maze_report.mutual_information_bound(sep[:, :3], seed=0)
 
 
+def test_information_bound_survives_an_outlier():
+    """Tight clusters pick the narrowest kernel; one held-out point of skill 0 sitting in skill 1's cluster
+    then has log q_kde(0 | x) of about -1e4. The uniform floor caps its cost at log(floor / K)."""
+    K, M = 10, 20
+    centres = np.stack([np.arange(K) * 1.0, np.zeros(K)], 1)
+    x = np.repeat(centres[:, None], M, 1) + np.random.default_rng(0).normal(0, 0.001, (K, M, 2))
+    a, b = maze_report.split_masks(K, M, 0)
+    j = int(np.flatnonzero(b[0])[0])  # held out in the first fold
+    x[0, j] = centres[1]
+    got = maze_report.mutual_information_bound(x, seed=0)
+    # fold 1: every held-out point scores log(1 - floor + floor / K) except the outlier, log(floor / K).
+    # fold 2: the outlier is a training point of skill 0 inside skill 1's cluster, so skill 1's 10 test
+    # points get q_kde(1 | x) = 10 / 11 (kernels ~1 at these distances); the rest score the best.
+    best, worst, shared = math.log(0.99 + 0.001), math.log(0.001), math.log(0.99 * 10 / 11 + 0.001)
+    n = K * M // 2
+    want = math.log(K) + 0.5 * (((n - 1) * best + worst) / n + ((n - 10) * best + 10 * shared) / n)
+    assert got == pytest.approx(want, abs=1e-3)
+    assert maze_report.mutual_information_bound(x, seed=0, floor=1e-300) < got - 2  # the outlier dominates
+    with pytest.raises(ValueError, match="floor"):
+        maze_report.mutual_information_bound(x, seed=0, floor=0)
+
+
 def test_independence_test_rejects_only_dependence():
     dep = maze_report.independence_test(clustered()[:, :, -1], "square_a", seed=0)
     assert dep["mmd_reject"] and dep["mmd_statistic"] > 0.05
