@@ -128,7 +128,8 @@ def launch(run: Run, runs_dir: Path, out_dir: Path, retry_failed: bool, extra: t
     if failed.exists() and not retry_failed:
         return "failed"
     if not take_lock(run_dir):
-        print(f"busy {run.rel}: another launcher is training it", flush=True)
+        print(f"busy {run.rel}: another launcher is training it (if none is, delete {run_dir / 'launch.lock'})",
+              flush=True)
         return "busy"
     try:
         return _train(run, run_dir, failed, out_dir, runs_dir, extra)
