@@ -296,3 +296,19 @@ def test_replay_nstep_sampling_stays_inside_episodes_and_wraps(script):
     assert (b["skill"][:, 0] >= 1).all()  # episode 0 was overwritten and never sampled with stale rows
     np.testing.assert_allclose(b["reward"][:, 0], act + 0.5 * (act + 1) + 0.25 * (act + 2))  # r_t = t
     assert (b["discount"] == 0.125).all() and b["indep_skill"].shape == (500, 1)
+
+
+def test_husd_without_its_mmd_term_is_cic(tmp_path):
+    """HUSD at lambda = 0 must reproduce CIC exactly (the maze study saw it at the full budget): the
+    scripts differ by the MMD reward and by nothing that touches the computation or the random streams."""
+    kw = {"env_id": "square_a", "num_train_frames": 1000, "num_eval_trajectories": 2, "seed": 4}
+    run("cic_ddpg", tmp_path / "cic", **kw)
+    run("husd_ddpg", tmp_path / "husd", mmd_lambda=0.0, **kw)
+    a = np.load(tmp_path / "cic" / "trajectories.npz")["positions"]
+    b = np.load(tmp_path / "husd" / "trajectories.npz")["positions"]
+    np.testing.assert_array_equal(a, b)
+    pa, pb = (torch.load(tmp_path / d / "snapshot_1000.pt", weights_only=False) for d in ("cic", "husd"))
+    for part in ("actor", "critic", "cic"):
+        assert all(torch.equal(pa[part][k], pb[part][k]) for k in pa[part])
+    run("husd_ddpg", tmp_path / "husd15", mmd_lambda=15.0, **kw)  # the MMD term does change the run
+    assert not np.array_equal(a, np.load(tmp_path / "husd15" / "trajectories.npz")["positions"])
