@@ -90,6 +90,23 @@ def study_runs(seeds: list[int], parts: tuple[str, ...] = PARTS) -> list[Run]:
 # ---------------------------------------------------------------------------------------------
 # Launching
 # ---------------------------------------------------------------------------------------------
+def lock_is_live(lock: Path) -> bool:
+    """Whether the pid in `lock` names a running process (a missing, empty or garbled lock is not live)."""
+    try:
+        pid = int(lock.read_text().strip())
+    except (ValueError, FileNotFoundError):
+        return False
+    if pid <= 0:  # os.kill(0 or -1, ...) would address a whole process group
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # a live process of another user
+    return True
+
+
 def take_lock(run_dir: Path) -> bool:
     """Claim a run folder for this process (`launch.lock` holds the pid); False if a live process holds it.
 
@@ -101,16 +118,9 @@ def take_lock(run_dir: Path) -> bool:
         try:
             fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
         except FileExistsError:
-            try:
-                pid = int(lock.read_text().strip() or -1)
-                os.kill(pid, 0)
-                return False  # held by a live process
-            except ProcessLookupError:
-                lock.unlink(missing_ok=True)  # stale: its launcher died
-            except (ValueError, FileNotFoundError):
-                lock.unlink(missing_ok=True)
-            except PermissionError:
-                return False  # a live process of another user
+            if lock_is_live(lock):
+                return False
+            lock.unlink(missing_ok=True)  # stale: its launcher died
             continue
         with os.fdopen(fd, "w") as f:
             f.write(f"{os.getpid()}\n")
@@ -132,12 +142,14 @@ def launch(run: Run, runs_dir: Path, out_dir: Path, retry_failed: bool, extra: t
               flush=True)
         return "busy"
     try:
-        return _train(run, run_dir, failed, out_dir, runs_dir, extra)
+        return _train(run, runs_dir, out_dir, extra)
     finally:
         (run_dir / "launch.lock").unlink(missing_ok=True)
 
 
-def _train(run: Run, run_dir: Path, failed: Path, out_dir: Path, runs_dir: Path, extra: tuple[str, ...]) -> str:
+def _train(run: Run, runs_dir: Path, out_dir: Path, extra: tuple[str, ...]) -> str:
+    run_dir = runs_dir / run.rel
+    failed = run_dir / "failed.json"
     failed.unlink(missing_ok=True)
     cmd = [sys.executable, str(ROOT / run.script), "--env-id", run.maze, "--seed", str(run.seed),
            "--run-dir", str(run_dir), "--threads", "1", "--no-progress", "--resume", "--checkpoint-every", "25000",
@@ -172,8 +184,9 @@ def adopt(src: Path, rel: str, runs_dir: Path, out_dir: Path, extra: tuple[str, 
     """Take a finished run made elsewhere (e.g. by husd_maze_choices.py) as the study's run `rel`
     (<maze>/<method>/seed<k>), after checking that its config.json holds exactly the settings the study
     would have used: the runs are deterministic, so training again would give the same trajectories."""
-    seed = rel.rstrip("/").rsplit("/seed", 1)[-1]
-    run = next((r for r in study_runs([int(seed)]) if str(r.rel) == rel.rstrip("/")), None) if seed.isdigit() else None
+    rel = rel.rstrip("/")
+    seed = rel.rsplit("/seed", 1)[-1]
+    run = {str(r.rel): r for r in study_runs([int(seed)])}.get(rel) if seed.isdigit() else None
     if run is None:
         raise ValueError(f"--adopt: {rel!r} is not a run of the study; write it as <maze>/<method>/seed<k>, "
                          f"e.g. square_a/husd/seed2")
@@ -206,16 +219,7 @@ def run_state(run: Run, runs_dir: Path) -> str:
         return "done"
     if (run_dir / "failed.json").exists():
         return "failed (see failed.json; --retry-failed reruns it)"
-    lock = run_dir / "launch.lock"
-    training = False
-    if lock.exists():
-        try:
-            os.kill(int(lock.read_text().strip()), 0)
-            training = True
-        except (ValueError, ProcessLookupError, FileNotFoundError):
-            pass
-        except PermissionError:
-            training = True
+    training = lock_is_live(run_dir / "launch.lock")
     ckpt = run_dir / "checkpoint.pt"
     where = ""
     if ckpt.exists():
