@@ -11,7 +11,7 @@ import random
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Literal
 
@@ -595,7 +595,8 @@ def main(args: Args) -> dict:
                 raise ValueError(f"{ckpt_path} is unreadable ({e}); move it away to restart the run from "
                                  "scratch") from e
             saved, now = checkpoint["args"], asdict(args)
-            differ = [k for k in now if k not in RUN_CONTROL_FLAGS and saved.get(k) != now[k]]
+            defaults = {f.name: f.default for f in fields(Args)}  # a flag added after the checkpoint: its default
+            differ = [k for k in now if k not in RUN_CONTROL_FLAGS and saved.get(k, defaults[k]) != now[k]]
             if differ:
                 raise ValueError(f"--resume: {', '.join(differ)} differ from the checkpointed run in {run_dir}")
     run_dir.mkdir(parents=True, exist_ok=True)

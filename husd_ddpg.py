@@ -12,7 +12,7 @@ import random
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Literal
 
@@ -125,6 +125,9 @@ class Args:
     # HUSD's disentanglement reward
     mmd_lambda: float = 15.0
     """weight lambda of the MMD reward (chosen on square_a: README, "HUSD's maze choices")"""
+    intrinsic_reward_scale: float = 1.0
+    """multiplies the whole pretraining reward r_entropy + lambda * r_mmd: the same objective, on another scale
+    for the critic (1 = the paper's; the maze study's rescaled lambda runs use 15 / lambda)"""
     mmd_bandwidths: tuple[float, ...] = (0.1, 0.325, 0.55, 0.775, 1.0)
     """Gaussian bandwidths (paper Table 3: 5 in [0.1, 1], uniform weights)"""
     mmd_r: int = 250
@@ -214,6 +217,8 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
         raise ValueError("need 0 < gamma <= 1, 0 < critic-target-tau <= 1, lr > 0 and stddev >= 0")
     if args.mmd_lambda < 0 or not math.isfinite(args.mmd_lambda):
         raise ValueError(f"--mmd-lambda must be finite and >= 0, got {args.mmd_lambda}")
+    if not (args.intrinsic_reward_scale > 0 and math.isfinite(args.intrinsic_reward_scale)):
+        raise ValueError(f"--intrinsic-reward-scale must be finite and > 0, got {args.intrinsic_reward_scale}")
     args.run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{args.mode}"
     return args, snapshot
 
@@ -478,7 +483,7 @@ class Agent:
 
     @torch.no_grad()
     def intrinsic_reward(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """(B, 1) r = r_entropy + lambda * r_mmd (with the just-updated representation), and metrics."""
+        """(B, 1) r = scale * (r_entropy + lambda * r_mmd) (with the just-updated representation), and metrics."""
         a = self.args
         gn = self.cic.state_net(b["next_obs"])  # g(s'), s' = the n-step next observation
         r_ent = mmd.particle_entropy_reward(gn, gn, a.knn_k, self.rms if a.knn_rms else None, a.knn_clip)
@@ -499,7 +504,7 @@ class Agent:
         metrics = {"charts/r_entropy": r_ent.mean(), "charts/r_mmd": r_mmd.mean(),
                    # what the policy feels is the within-batch spread of each term
                    "charts/r_entropy_std": r_ent.std(), "charts/lambda_r_mmd_std": a.mmd_lambda * r_mmd.std()}
-        return (r_ent + a.mmd_lambda * r_mmd).unsqueeze(1), metrics
+        return (a.intrinsic_reward_scale * (r_ent + a.mmd_lambda * r_mmd)).unsqueeze(1), metrics
 
     def update_critic(self, x, action, reward, discount, next_x, gen) -> tuple[torch.Tensor, torch.Tensor]:
         with torch.no_grad():
@@ -639,7 +644,8 @@ def main(args: Args) -> dict:
                 raise ValueError(f"{ckpt_path} is unreadable ({e}); move it away to restart the run from "
                                  "scratch") from e
             saved, now = checkpoint["args"], asdict(args)
-            differ = [k for k in now if k not in RUN_CONTROL_FLAGS and saved.get(k) != now[k]]
+            defaults = {f.name: f.default for f in fields(Args)}  # a flag added after the checkpoint: its default
+            differ = [k for k in now if k not in RUN_CONTROL_FLAGS and saved.get(k, defaults[k]) != now[k]]
             if differ:
                 raise ValueError(f"--resume: {', '.join(differ)} differ from the checkpointed run in {run_dir}")
     run_dir.mkdir(parents=True, exist_ok=True)

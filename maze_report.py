@@ -53,6 +53,8 @@ LAMBDAS = (0, 10, 100, 1000, 10000, 100000)
 DEFAULT_LAMBDA = 15  # husd_ddpg.py's default: the `husd` run, shown in the ablation beside the paper's values
 PAPER_FRAMES = 125_000
 PARTS = ("core", "tree30", "lambda", "batch256")
+EXTRA_PARTS = ("rescaled",)  # investigations: launched only when named (--part rescaled)
+RESCALED_LAMBDAS = (10000, 100000)
 
 
 @dataclass(frozen=True)
@@ -84,6 +86,11 @@ def study_runs(seeds: list[int], parts: tuple[str, ...] = PARTS) -> list[Run]:
             runs += [Run("square_tree", f"{m}_30skills", seed, ("--skill-dim", "30")) for m in ("husd", "cic")]
         if "batch256" in parts:  # does the shared maze batch (128) decide the comparison? (CIC collapsed once)
             runs += [Run("square_a", f"{m}_batch256", seed, ("--batch-size", "256")) for m in ("husd", "cic")]
+        if "rescaled" in parts:  # the same objective as lambda, with the reward scaled by 15 / lambda: the MMD term
+            # weighs what it weighs at the default lambda, and the critic sees rewards of the default's size
+            runs += [Run("square_a", f"husd_lambda{lam}_rescaled", seed,
+                         ("--mmd-lambda", str(lam), "--intrinsic-reward-scale", str(DEFAULT_LAMBDA / lam)))
+                     for lam in RESCALED_LAMBDAS]
     return runs
 
 
@@ -180,6 +187,14 @@ def resolved_config(run: Run, extra: tuple[str, ...] = ()) -> dict:
     return {k: v for k, v in vars(args).items() if k not in mod.RUN_CONTROL_FLAGS}
 
 
+def script_defaults(run: Run) -> dict:
+    """The defaults of every flag of `run`'s script."""
+    import dataclasses
+    import importlib
+
+    return {f.name: f.default for f in dataclasses.fields(importlib.import_module(run.script.removesuffix(".py")).Args)}
+
+
 def adopt(src: Path, rel: str, runs_dir: Path, out_dir: Path, extra: tuple[str, ...] = ()) -> Run:
     """Take a finished run made elsewhere (e.g. by husd_maze_choices.py) as the study's run `rel`
     (<maze>/<method>/seed<k>), after checking that its config.json holds exactly the settings the study
@@ -201,7 +216,9 @@ def adopt(src: Path, rel: str, runs_dir: Path, out_dir: Path, extra: tuple[str, 
     except json.JSONDecodeError as e:
         raise ValueError(f"{src / 'config.json'} is not valid JSON: {e}") from e
     want = json.loads(json.dumps(resolved_config(run, extra), default=str))  # as config.json writes it
-    differ = {k: (saved.get(k), v) for k, v in want.items() if saved.get(k) != v}
+    # a flag added to the script after SRC was made reads as its default there
+    defaults = json.loads(json.dumps(script_defaults(run), default=str))
+    differ = {k: (saved.get(k, defaults.get(k)), v) for k, v in want.items() if saved.get(k, defaults.get(k)) != v}
     if differ:
         raise ValueError(f"--adopt: {src} was not made with the study's settings for {rel}: "
                          + ", ".join(f"{k} = {a!r} there, {b!r} here" for k, (a, b) in differ.items()))
@@ -484,6 +501,9 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
         key = "square_a/husd" if lam == DEFAULT_LAMBDA else f"square_a/husd_lambda{lam}"
         if key in summary["aggregate"]:
             lam_rows[f"lambda = {lam:g}" + (" (husd)" if lam == DEFAULT_LAMBDA else "")] = summary["aggregate"][key]
+    for lam in RESCALED_LAMBDAS:  # --part rescaled
+        if (key := f"square_a/husd_lambda{lam}_rescaled") in summary["aggregate"]:
+            lam_rows[f"lambda = {lam:g}, reward x {DEFAULT_LAMBDA / lam:g}"] = summary["aggregate"][key]
     if lam_rows:
         lines += table("HUSD's lambda on square_a", lam_rows)
     batch_rows = {f"{m}, batch {b}": summary["aggregate"][key] for m in ("husd", "cic") for b, key in
@@ -506,6 +526,11 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
     figure([(f"lambda = {lam:g}", "square_a", seed_data("square_a", "husd" if lam == DEFAULT_LAMBDA
                                                          else f"husd_lambda{lam}")) for lam in LAMBDAS],
            len(LAMBDAS), out / "figure_lambda.png", figure_seed)  # the paper's six values
+    if any(seed_data("square_a", f"husd_lambda{lam}_rescaled") for lam in RESCALED_LAMBDAS):
+        figure([(f"lambda = {lam:g}" + (f", reward x {DEFAULT_LAMBDA / lam:g}" if tag else ""), "square_a",
+                 seed_data("square_a", f"husd_lambda{lam}{tag}")) for lam in RESCALED_LAMBDAS
+                for tag in ("", "_rescaled")], 2 * len(RESCALED_LAMBDAS), out / "figure_lambda_rescaled.png",
+               figure_seed)
     print("\n".join(lines))
     return summary
 
@@ -524,7 +549,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--runs-dir", type=Path, default=RUNS, help="where --launch puts the run folders")
     p.add_argument("--out", type=Path, default=OUT, help="figures, tables and copied trajectories")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--part", choices=PARTS, nargs="+", default=list(PARTS))
+    p.add_argument("--part", choices=PARTS + EXTRA_PARTS, nargs="+", default=list(PARTS),
+                   help=f"parts of the study (default: {' '.join(PARTS)}; {' '.join(EXTRA_PARTS)} only when named)")
     p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
                    help="launch only these methods (e.g. cic husd_lambda0; default: all of the study's)")
     p.add_argument("--workers", type=int, default=2, help="runs at a time (1 torch thread each)")
@@ -548,14 +574,14 @@ def main(argv: list[str] | None = None) -> None:
         todo = study_runs(a.seeds, tuple(a.part))
         states = [run_state(r, a.runs_dir) for r in todo]
         for r, st in zip(todo, states, strict=True):
-            print(f"{str(r.rel):40s} {st}")
+            print(f"{str(r.rel):44s} {st}")
         n_done = sum(st == "done" for st in states)
         print(f"{n_done}/{len(todo)} runs done under {a.runs_dir}")
         return
     if a.launch:
         todo = study_runs(a.seeds, tuple(a.part))
         if a.methods is not None:
-            known = sorted({r.method for r in study_runs([0])})
+            known = sorted({r.method for r in study_runs([0], PARTS + EXTRA_PARTS)})
             unknown = sorted(set(a.methods) - set(known))
             if unknown:
                 p.error(f"unknown --methods {unknown}; the study's methods are {known}")

@@ -147,6 +147,15 @@ def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     monkeypatch.setattr(maze_env.MazeEnv, "step", real_step)
     ckpt = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)
     assert ckpt["step"] == 600  # checkpoints at 300 and 600 frames (episode ends), the crash at 780
+    # a checkpoint written before a flag existed reads that flag as its default: missing "seed" means 0, not 3
+    path = tmp_path / "split" / "checkpoint.pt"
+    seed = ckpt["args"].pop("seed")
+    torch.save(ckpt, path)
+    with pytest.raises(ValueError, match="--resume: seed differ"):
+        run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)
+    ckpt["args"]["seed"] = seed
+    del ckpt["args"]["stddev"]  # left at its default by this run, so the resume goes on
+    torch.save(ckpt, path)
     res = run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)
     # the run's time adds the first process's share (up to its last checkpoint) to the resumed one's
     assert ckpt["elapsed_s"] > 0 and res["time_s"] == pytest.approx(ckpt["elapsed_s"] + res["time_s_this_process"])
@@ -230,6 +239,26 @@ def test_cic_reward_is_husd_reward_without_mmd():
     b = {"obs": torch.randn(64, 2, generator=g), "next_obs": torch.randn(64, 2, generator=g), "skill": skill,
          "indep_skill": skill.flip(0)}
     torch.testing.assert_close(agent_h.intrinsic_reward(b)[0], agent_c.intrinsic_reward(b)[0])
+
+
+def test_husd_intrinsic_reward_scale_multiplies_the_whole_reward():
+    import husd_ddpg
+
+    g = torch.Generator().manual_seed(3)
+    skill = torch.eye(10)[torch.randint(0, 10, (64,), generator=g)]
+    b = {"obs": torch.randn(64, 2, generator=g), "next_obs": torch.randn(64, 2, generator=g), "skill": skill,
+         "indep_skill": skill.flip(0)}
+    rewards = {}
+    for scale in (1.0, 0.0015):
+        torch.manual_seed(0)
+        args, _ = husd_ddpg.resolve(husd_ddpg.Args(hidden_dim=32, batch_size=64, mmd_lambda=1e4,
+                                                   intrinsic_reward_scale=scale))
+        rewards[scale], m = husd_ddpg.Agent(args, 2, 2, torch.device("cpu")).intrinsic_reward(b)
+        assert float(m["charts/r_mmd"]) != 0  # both terms are in the reward
+    torch.testing.assert_close(rewards[0.0015], 0.0015 * rewards[1.0])
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="--intrinsic-reward-scale must be finite and > 0"):
+            husd_ddpg.resolve(husd_ddpg.Args(intrinsic_reward_scale=bad))
 
 
 def test_apt_icm_loss_and_entropy_reward_against_brute_force():

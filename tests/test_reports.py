@@ -164,6 +164,13 @@ def test_study_grid():
     assert ("square_a", "cic_batch256") in names
     assert next(r for r in runs if r.method == "cic_batch256").flags == ("--batch-size", "256")
     assert {r.script for r in runs} == set(maze_report.SCRIPTS.values())
+    # the rescaled-lambda investigation is launched only when named; its reward scale is 15 / lambda
+    assert not any("rescaled" in r.method for r in runs)
+    extra = maze_report.study_runs([0], ("rescaled",))
+    assert [(r.method, r.flags) for r in extra] == [
+        ("husd_lambda10000_rescaled", ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015")),
+        ("husd_lambda100000_rescaled", ("--mmd-lambda", "100000", "--intrinsic-reward-scale", "0.00015"))]
+    assert maze_report.resolved_config(extra[0])["intrinsic_reward_scale"] == 0.0015
 
 
 def test_launch_skips_resumes_and_records_failure(tmp_path):
@@ -198,6 +205,9 @@ def test_adopt_checks_the_settings_before_copying(tmp_path):
     with pytest.raises(ValueError, match="not a run of the study"):
         maze_report.adopt(src, "square_a/husd_lambda7/seed1", runs_dir, out, tiny)
     assert not runs_dir.exists()  # nothing copied on a mismatch
+    cfg = json.loads((src / "config.json").read_text())
+    del cfg["intrinsic_reward_scale"]  # as a run made before the flag existed: it reads as the default
+    (src / "config.json").write_text(json.dumps(cfg))
     run = maze_report.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out, tiny)
     dest = runs_dir / run.rel
     assert (dest / "done.json").read_text() == (src / "done.json").read_text()
