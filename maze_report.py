@@ -53,8 +53,15 @@ LAMBDAS = (0, 10, 100, 1000, 10000, 100000)
 DEFAULT_LAMBDA = 15  # husd_ddpg.py's default: the `husd` run, shown in the ablation beside the paper's values
 PAPER_FRAMES = 125_000
 PARTS = ("core", "tree30", "lambda", "batch256")
-EXTRA_PARTS = ("rescaled",)  # investigations: launched only when named (--part rescaled)
-RESCALED_LAMBDAS = (10000, 100000)
+EXTRA_PARTS = ("large_lambda",)  # investigations: launched only when named (--part large_lambda)
+# Why the paper's large lambdas collapse on the maze: the same objective with the whole reward x 15 / lambda
+# (the MMD term at the default's size, so the critic regresses rewards of the default's size), and the
+# same with the MMD on the raw position s' instead of the learned embedding g(s'). (method, flags, label)
+LARGE_LAMBDA = tuple(
+    (f"husd_lambda{lam}{tag}", ("--mmd-lambda", str(lam), "--intrinsic-reward-scale", str(DEFAULT_LAMBDA / lam),
+                                *space), f"lambda = {lam:g}, reward x {DEFAULT_LAMBDA / lam:g}{label}")
+    for lam, tag, space, label in ((10000, "_rescaled", (), ""), (100000, "_rescaled", (), ""),
+                                   (10000, "_rescaled_rawspace", ("--mmd-space", "raw"), ", MMD on s'")))
 
 
 @dataclass(frozen=True)
@@ -86,11 +93,8 @@ def study_runs(seeds: list[int], parts: tuple[str, ...] = PARTS) -> list[Run]:
             runs += [Run("square_tree", f"{m}_30skills", seed, ("--skill-dim", "30")) for m in ("husd", "cic")]
         if "batch256" in parts:  # does the shared maze batch (128) decide the comparison? (CIC collapsed once)
             runs += [Run("square_a", f"{m}_batch256", seed, ("--batch-size", "256")) for m in ("husd", "cic")]
-        if "rescaled" in parts:  # the same objective as lambda, with the reward scaled by 15 / lambda: the MMD term
-            # weighs what it weighs at the default lambda, and the critic sees rewards of the default's size
-            runs += [Run("square_a", f"husd_lambda{lam}_rescaled", seed,
-                         ("--mmd-lambda", str(lam), "--intrinsic-reward-scale", str(DEFAULT_LAMBDA / lam)))
-                     for lam in RESCALED_LAMBDAS]
+        if "large_lambda" in parts:
+            runs += [Run("square_a", method, seed, flags) for method, flags, _ in LARGE_LAMBDA]
     return runs
 
 
@@ -501,9 +505,9 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
         key = "square_a/husd" if lam == DEFAULT_LAMBDA else f"square_a/husd_lambda{lam}"
         if key in summary["aggregate"]:
             lam_rows[f"lambda = {lam:g}" + (" (husd)" if lam == DEFAULT_LAMBDA else "")] = summary["aggregate"][key]
-    for lam in RESCALED_LAMBDAS:  # --part rescaled
-        if (key := f"square_a/husd_lambda{lam}_rescaled") in summary["aggregate"]:
-            lam_rows[f"lambda = {lam:g}, reward x {DEFAULT_LAMBDA / lam:g}"] = summary["aggregate"][key]
+    for method, _, label in LARGE_LAMBDA:  # --part large_lambda
+        if (key := f"square_a/{method}") in summary["aggregate"]:
+            lam_rows[label] = summary["aggregate"][key]
     if lam_rows:
         lines += table("HUSD's lambda on square_a", lam_rows)
     batch_rows = {f"{m}, batch {b}": summary["aggregate"][key] for m in ("husd", "cic") for b, key in
@@ -526,11 +530,12 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
     figure([(f"lambda = {lam:g}", "square_a", seed_data("square_a", "husd" if lam == DEFAULT_LAMBDA
                                                          else f"husd_lambda{lam}")) for lam in LAMBDAS],
            len(LAMBDAS), out / "figure_lambda.png", figure_seed)  # the paper's six values
-    if any(seed_data("square_a", f"husd_lambda{lam}_rescaled") for lam in RESCALED_LAMBDAS):
-        figure([(f"lambda = {lam:g}" + (f", reward x {DEFAULT_LAMBDA / lam:g}" if tag else ""), "square_a",
-                 seed_data("square_a", f"husd_lambda{lam}{tag}")) for lam in RESCALED_LAMBDAS
-                for tag in ("", "_rescaled")], 2 * len(RESCALED_LAMBDAS), out / "figure_lambda_rescaled.png",
-               figure_seed)
+    if any(seed_data("square_a", method) for method, _, _ in LARGE_LAMBDA):
+        panels = [(f"lambda = {lam:g}", "square_a", seed_data("square_a", f"husd_lambda{lam}"))
+                  for lam in (10000, 100000)]
+        panels += [(label.replace(", ", "\n", 1), "square_a", seed_data("square_a", method))
+                   for method, _, label in LARGE_LAMBDA]
+        figure(panels, len(panels), out / "figure_large_lambda.png", figure_seed)
     print("\n".join(lines))
     return summary
 
@@ -573,8 +578,9 @@ def main(argv: list[str] | None = None) -> None:
     if a.status:
         todo = study_runs(a.seeds, tuple(a.part))
         states = [run_state(r, a.runs_dir) for r in todo]
+        width = max(len(str(r.rel)) for r in todo) + 1
         for r, st in zip(todo, states, strict=True):
-            print(f"{str(r.rel):44s} {st}")
+            print(f"{str(r.rel):{width}s} {st}")
         n_done = sum(st == "done" for st in states)
         print(f"{n_done}/{len(todo)} runs done under {a.runs_dir}")
         return

@@ -164,13 +164,16 @@ def test_study_grid():
     assert ("square_a", "cic_batch256") in names
     assert next(r for r in runs if r.method == "cic_batch256").flags == ("--batch-size", "256")
     assert {r.script for r in runs} == set(maze_report.SCRIPTS.values())
-    # the rescaled-lambda investigation is launched only when named; its reward scale is 15 / lambda
+    # the large-lambda investigation is launched only when named; its reward scale is 15 / lambda
     assert not any("rescaled" in r.method for r in runs)
-    extra = maze_report.study_runs([0], ("rescaled",))
+    extra = maze_report.study_runs([0], ("large_lambda",))
     assert [(r.method, r.flags) for r in extra] == [
         ("husd_lambda10000_rescaled", ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015")),
-        ("husd_lambda100000_rescaled", ("--mmd-lambda", "100000", "--intrinsic-reward-scale", "0.00015"))]
-    assert maze_report.resolved_config(extra[0])["intrinsic_reward_scale"] == 0.0015
+        ("husd_lambda100000_rescaled", ("--mmd-lambda", "100000", "--intrinsic-reward-scale", "0.00015")),
+        ("husd_lambda10000_rescaled_rawspace",
+         ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015", "--mmd-space", "raw"))]
+    cfg = maze_report.resolved_config(extra[2])
+    assert (cfg["intrinsic_reward_scale"], cfg["mmd_lambda"], cfg["mmd_space"]) == (0.0015, 10000, "raw")
 
 
 def test_launch_skips_resumes_and_records_failure(tmp_path):
