@@ -56,12 +56,14 @@ PARTS = ("core", "tree30", "lambda", "batch256")
 EXTRA_PARTS = ("large_lambda",)  # investigations: launched only when named (--part large_lambda)
 # Why the paper's large lambdas collapse on the maze: the same objective with the whole reward x 15 / lambda
 # (the MMD term at the default's size, so the critic regresses rewards of the default's size), and the
-# same with the MMD on the raw position s' instead of the learned embedding g(s'). (method, flags, label)
+# same with the MMD on the raw position s' instead of the learned embedding g(s'), or at batch 256 (a less noisy
+# MMD estimate: R = 127 instead of 63). (method, flags, label)
 LARGE_LAMBDA = tuple(
     (f"husd_lambda{lam}{tag}", ("--mmd-lambda", str(lam), "--intrinsic-reward-scale", str(DEFAULT_LAMBDA / lam),
                                 *space), f"lambda = {lam:g}, reward x {DEFAULT_LAMBDA / lam:g}{label}")
     for lam, tag, space, label in ((10000, "_rescaled", (), ""), (100000, "_rescaled", (), ""),
-                                   (10000, "_rescaled_rawspace", ("--mmd-space", "raw"), ", MMD on s'")))
+                                   (10000, "_rescaled_rawspace", ("--mmd-space", "raw"), ", MMD on s'"),
+                                   (10000, "_rescaled_batch256", ("--batch-size", "256"), ", batch 256")))
 
 
 @dataclass(frozen=True)

@@ -171,7 +171,9 @@ def test_study_grid():
         ("husd_lambda10000_rescaled", ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015")),
         ("husd_lambda100000_rescaled", ("--mmd-lambda", "100000", "--intrinsic-reward-scale", "0.00015")),
         ("husd_lambda10000_rescaled_rawspace",
-         ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015", "--mmd-space", "raw"))]
+         ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015", "--mmd-space", "raw")),
+        ("husd_lambda10000_rescaled_batch256",
+         ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015", "--batch-size", "256"))]
     cfg = maze_report.resolved_config(extra[2])
     assert (cfg["intrinsic_reward_scale"], cfg["mmd_lambda"], cfg["mmd_space"]) == (0.0015, 10000, "raw")
 
