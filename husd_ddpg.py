@@ -502,7 +502,7 @@ class Agent:
                 z, zp = (F.normalize(self.cic.skill_net(b[k]), dim=1) for k in ("skill", "indep_skill"))
             r_mmd = mmd.skill_mmd_reward(feat, z, zp, self.bandwidths, self.mmd_r)
         metrics = {"charts/r_entropy": r_ent.mean(), "charts/r_mmd": r_mmd.mean(),
-                   # what the policy feels is the within-batch spread of each term
+                   # what the policy feels is the within-batch spread of each term (before --intrinsic-reward-scale)
                    "charts/r_entropy_std": r_ent.std(), "charts/lambda_r_mmd_std": a.mmd_lambda * r_mmd.std()}
         return (a.intrinsic_reward_scale * (r_ent + a.mmd_lambda * r_mmd)).unsqueeze(1), metrics
 

@@ -33,7 +33,7 @@ import shutil
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -181,24 +181,20 @@ def _train(run: Run, runs_dir: Path, out_dir: Path, extra: tuple[str, ...]) -> s
     return "done"
 
 
-def resolved_config(run: Run, extra: tuple[str, ...] = ()) -> dict:
-    """The settings the study's command for `run` resolves to (the script's own defaults filled in)."""
+def script_module(run: Run):
     import importlib
 
+    return importlib.import_module(run.script.removesuffix(".py"))
+
+
+def resolved_config(run: Run, extra: tuple[str, ...] = ()) -> dict:
+    """The settings the study's command for `run` resolves to (the script's own defaults filled in)."""
     import tyro
 
-    mod = importlib.import_module(run.script.removesuffix(".py"))
+    mod = script_module(run)
     args = tyro.cli(mod.Args, args=["--env-id", run.maze, "--seed", str(run.seed), *run.flags, *extra])
     args, _ = mod.resolve(args)
     return {k: v for k, v in vars(args).items() if k not in mod.RUN_CONTROL_FLAGS}
-
-
-def script_defaults(run: Run) -> dict:
-    """The defaults of every flag of `run`'s script."""
-    import dataclasses
-    import importlib
-
-    return {f.name: f.default for f in dataclasses.fields(importlib.import_module(run.script.removesuffix(".py")).Args)}
 
 
 def adopt(src: Path, rel: str, runs_dir: Path, out_dir: Path, extra: tuple[str, ...] = ()) -> Run:
@@ -223,8 +219,9 @@ def adopt(src: Path, rel: str, runs_dir: Path, out_dir: Path, extra: tuple[str, 
         raise ValueError(f"{src / 'config.json'} is not valid JSON: {e}") from e
     want = json.loads(json.dumps(resolved_config(run, extra), default=str))  # as config.json writes it
     # a flag added to the script after SRC was made reads as its default there
-    defaults = json.loads(json.dumps(script_defaults(run), default=str))
-    differ = {k: (saved.get(k, defaults.get(k)), v) for k, v in want.items() if saved.get(k, defaults.get(k)) != v}
+    defaults = {f.name: f.default for f in fields(script_module(run).Args)}
+    saved = {**json.loads(json.dumps(defaults, default=str)), **saved}
+    differ = {k: (saved.get(k), v) for k, v in want.items() if saved.get(k) != v}
     if differ:
         raise ValueError(f"--adopt: {src} was not made with the study's settings for {rel}: "
                          + ", ".join(f"{k} = {a!r} there, {b!r} here" for k, (a, b) in differ.items()))
