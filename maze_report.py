@@ -253,6 +253,19 @@ def run_state(run: Run, runs_dir: Path) -> str:
     return f"interrupted, {where}" if where else "not started"
 
 
+def replace_atomically(path: Path, write) -> None:
+    """Call `write(tmp)` on a temporary file beside `path`, then rename it onto `path`.
+
+    Two launchers finishing at once (or a report interrupted half-way) thus leave every output either
+    whole and old or whole and new, never interleaved or truncated; a failed write leaves `path` as it was."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def collect(run: Run, runs_dir: Path, out_dir: Path) -> None:
     """Copy a finished run's trajectories, metrics, picture and config into the results tree."""
     src, dst = runs_dir / run.rel, out_dir / run.rel
@@ -261,7 +274,7 @@ def collect(run: Run, runs_dir: Path, out_dir: Path) -> None:
     dst.mkdir(parents=True, exist_ok=True)
     for name in ("trajectories.npz", "metrics.json", "skills.png", "config.json", "done.json", "adopted_from.json"):
         if (src / name).exists():
-            shutil.copy2(src / name, dst / name)
+            replace_atomically(dst / name, lambda tmp, name=name: shutil.copy2(src / name, tmp))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -450,7 +463,7 @@ def figure(panels: list[tuple[str, str, dict | None]], ncols: int, path: Path, s
         ax.set_axis_off()
     fig.suptitle(f"seed {seed}, 20 sampled trajectories per skill (exploration noise on)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    replace_atomically(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     plt.close(fig)
 
 
@@ -516,8 +529,9 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
     reduced = sorted(k for k, a in summary["aggregate"].items() if a.get("reduced_budget"))
     if reduced:
         lines += [f"Reduced budget (not the paper's {PAPER_FRAMES:,} frames): {', '.join(reduced)}.", ""]
-    (out / "tables.md").write_text("\n".join(lines))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    replace_atomically(out / "tables.md", lambda tmp: tmp.write_text("\n".join(lines)))
+    replace_atomically(out / "summary.json",
+                       lambda tmp: tmp.write_text(json.dumps(summary, indent=2, default=float) + "\n"))
 
     def seed_data(maze: str, method: str) -> dict | None:
         return runs.get((maze, method), {}).get(figure_seed)

@@ -131,10 +131,26 @@ def test_report_end_to_end(tmp_path):
     for f in ("figure_methods.png", "figure_30skills.png", "figure_lambda.png", "summary.json"):
         assert (out / f).stat().st_size > 0
     assert (out / "square_a" / "husd" / "seed1" / "trajectories.npz").exists()  # copied beside the tables
+    assert not [p for p in out.rglob("*") if ".tmp" in p.name]  # every temporary file was renamed into place
     # the standard error is that of the two seeds
     per = summary["per_seed"]["square_a/cic"]
     v = [per[0]["coverage_all_0.5"], per[1]["coverage_all_0.5"]]
     assert agg["square_a/cic"]["coverage_all_0.5"][1] == pytest.approx(np.std(v, ddof=1) / math.sqrt(2))
+
+
+def test_replace_atomically_keeps_the_old_file_when_a_write_fails(tmp_path):
+    path = tmp_path / "tables.md"
+    path.write_text("old, whole")
+
+    def half_write(tmp):
+        tmp.write_text("new, half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        maze_report.replace_atomically(path, half_write)
+    assert path.read_text() == "old, whole" and sorted(tmp_path.iterdir()) == [path]
+    maze_report.replace_atomically(path, lambda tmp: tmp.write_text("new, whole"))
+    assert path.read_text() == "new, whole" and sorted(tmp_path.iterdir()) == [path]
 
 
 def test_report_errors(tmp_path):
