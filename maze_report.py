@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.special import logsumexp
 
 import maze_env
@@ -360,6 +361,24 @@ def independence_test(final: np.ndarray, layout: str, seed: int) -> dict[str, fl
             "mmd_reject": bool(res.reject)}
 
 
+MODE_LINK = 0.25  # half the coarse coverage bin: final states closer than this (in a chain) share a place
+
+
+def final_state_modes(final: np.ndarray, link: float = MODE_LINK) -> dict[str, float]:
+    """How many distinct places the K skills end in, and how reliably each skill ends in its own.
+
+    Single-linkage clusters of all final states (K, M, 2): two states share a cluster when a chain of
+    final states, each within `link` of the next, joins them (Euclidean, the walls are ignored). A skill's
+    mode is the cluster holding most of its final states. `final_modes`: the number of distinct modes over
+    the skills (K: every skill ends somewhere else; 1: all end in one place). `mode_purity`: the fraction
+    of final states that lie in their own skill's mode (1: every rollout of a skill ends in the same place).
+    Accuracy alone cannot tell skills that are spread out from skills that are tight but share a place."""
+    K, M, _ = final.shape
+    labels = fcluster(linkage(final.reshape(K * M, 2), "single"), link, "distance").reshape(K, M)
+    modes = np.array([np.bincount(row).argmax() for row in labels])
+    return {"final_modes": float(len(set(modes.tolist()))), "mode_purity": float(np.mean(labels == modes[:, None]))}
+
+
 def trajectory_metrics(positions: np.ndarray, layout: str, seed: int) -> dict[str, float]:
     """Every number of the study for one set of sampled trajectories (K, M, T+1, 2)."""
     final = positions[:, :, -1]
@@ -369,13 +388,15 @@ def trajectory_metrics(positions: np.ndarray, layout: str, seed: int) -> dict[st
             "coverage_final_0.5": maze_env.coverage(final, layout, 0.5),
             "coverage_final_0.1": maze_env.coverage(final, layout, 0.1),
             "final_state_accuracy": disc["final_state_accuracy"], "trajectory_accuracy": disc["trajectory_accuracy"],
-            "mi_final_nats": mutual_information_bound(final, seed), **independence_test(final, layout, seed)}
+            "mi_final_nats": mutual_information_bound(final, seed), **final_state_modes(final),
+            **independence_test(final, layout, seed)}
 
 
 COLUMNS = [("coverage_all_0.5", "cov. all 0.5"), ("coverage_all_0.1", "cov. all 0.1"),
            ("coverage_final_0.5", "cov. final 0.5"), ("coverage_final_0.1", "cov. final 0.1"),
            ("final_state_accuracy", "acc. final"), ("trajectory_accuracy", "acc. traj."),
-           ("mi_final_nats", "I(final; z) nats"), ("mmd_statistic", "MMD-Agg stat.")]
+           ("mi_final_nats", "I(final; z) nats"), ("final_modes", "final modes"), ("mode_purity", "mode purity"),
+           ("mmd_statistic", "MMD-Agg stat.")]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -486,7 +507,10 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
              "skill) of each run; mean ± standard error over seeds. Coverage: fraction of free-space bins "
              "visited (bin side 0.5 or 0.1) by all states or by final states only. Accuracy: held-out 1-NN "
              "skill classification (chance 1/K). I(final; z): Barber-Agakov lower bound with a kernel-density "
-             "posterior, held out (at most ln K = 2.30 nats for 10 skills, 3.40 for 30). MMD-Agg: largest "
+             "posterior, held out (at most ln K = 2.30 nats for 10 skills, 3.40 for 30). Final modes: the number of "
+             f"distinct places the skills end in (single-linkage clusters of the final states, link {MODE_LINK}; a "
+             "skill's place is the cluster holding most of its final states; at most K); mode purity: the fraction "
+             "of final states in their skill's place (1: each skill always ends in the same place). MMD-Agg: largest "
              "per-bandwidth MMD^2 between (final state, skill) pairs and pairs with shuffled skills; "
              "'rejects' counts the seeds where the test rejects independence at level 0.05. Minutes: mean wall-clock "
              "training time of a run, summed over its resumes (a run whose done.json lacks `time_s_this_process` "

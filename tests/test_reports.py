@@ -95,6 +95,45 @@ def test_independence_test_rejects_only_dependence():
     assert not ind["mmd_reject"] and abs(ind["mmd_statistic"]) < dep["mmd_statistic"] / 5
 
 
+def chain_components(points, link):
+    """Brute force: connected components of the graph joining points at most `link` apart."""
+    n, comp = len(points), [-1] * len(points)
+    for i in range(n):
+        if comp[i] >= 0:
+            continue
+        comp[i], stack = i, [i]
+        while stack:
+            a = stack.pop()
+            for b in range(n):
+                if comp[b] < 0 and math.dist(points[a], points[b]) <= link:
+                    comp[b] = i
+                    stack.append(b)
+    return comp
+
+
+def test_final_state_modes_match_brute_force_chains():
+    rng = np.random.default_rng(0)
+    centres = rng.uniform(-2, 2, (6, 2))
+    which = rng.integers(0, 6, (5, 8))  # K=5 skills, M=8 rollouts: 5 at the skill's own centre, 3 anywhere
+    which[:, :5] = rng.integers(0, 6, (5, 1))  # (so that no skill has a tie for its most common place)
+    final = centres[which] + rng.normal(0, 0.1, (5, 8, 2))
+    got = maze_report.final_state_modes(final, link=0.3)
+    comp = np.array(chain_components(final.reshape(-1, 2).tolist(), 0.3)).reshape(5, 8)
+    modes = []
+    for row in comp:  # the most common component of each skill
+        values, counts = np.unique(row, return_counts=True)
+        modes.append(values[counts.argmax()])
+    assert got["final_modes"] == len(set(modes))
+    assert got["mode_purity"] == pytest.approx(np.mean(comp == np.array(modes)[:, None]))
+    # 10 skills, all of whose rollouts end in one of two exact places, skill 9 once elsewhere: 2 modes
+    tight = np.zeros((10, 20, 2))
+    tight[5:] = [3.0, 0.0]
+    tight[9, 0] = [0.0, 3.0]
+    assert maze_report.final_state_modes(tight) == {"final_modes": 2.0, "mode_purity": 199 / 200}
+    spread = clustered(spread=0.0)[:, :, -1]  # one distinct spot per skill
+    assert maze_report.final_state_modes(spread)["final_modes"] >= 9
+
+
 def test_trajectory_metrics_final_coverage_definition():
     tr = clustered(spread=0.0)
     m = maze_report.trajectory_metrics(tr, "square_a", seed=0)
