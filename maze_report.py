@@ -372,11 +372,14 @@ def final_state_modes(final: np.ndarray, link: float = MODE_LINK) -> dict[str, f
     mode is the cluster holding most of its final states. `final_modes`: the number of distinct modes over
     the skills (K: every skill ends somewhere else; 1: all end in one place). `mode_purity`: the fraction
     of final states that lie in their own skill's mode (1: every rollout of a skill ends in the same place).
+    `final_spread`: the mean distance of a skill's final states to their centroid.
     Accuracy alone cannot tell skills that are spread out from skills that are tight but share a place."""
     K, M, _ = final.shape
     labels = fcluster(linkage(final.reshape(K * M, 2), "single"), link, "distance").reshape(K, M)
     modes = np.array([np.bincount(row).argmax() for row in labels])
-    return {"final_modes": float(len(set(modes.tolist()))), "mode_purity": float(np.mean(labels == modes[:, None]))}
+    spread = np.linalg.norm(final - final.mean(1, keepdims=True), axis=-1).mean()
+    return {"final_modes": float(len(set(modes.tolist()))), "mode_purity": float(np.mean(labels == modes[:, None])),
+            "final_spread": float(spread)}
 
 
 def trajectory_metrics(positions: np.ndarray, layout: str, seed: int) -> dict[str, float]:
@@ -392,10 +395,44 @@ def trajectory_metrics(positions: np.ndarray, layout: str, seed: int) -> dict[st
             **independence_test(final, layout, seed)}
 
 
+def mmd_of_places(places: int, spread: float, K: int = 10, n: int = 32768, sep: float = 3.0, seed: int = 0) -> float:
+    """HUSD's batch-mean MMD reward (`mmd.skill_mmd_reward`; states = raw positions, one-hot skills, the
+    script's default bandwidths) when the K skills end in `places` spots: skill z at spot z mod `places`
+    (the spots `sep` apart on a circle, far beyond the widest kernel) with isotropic Gaussian `spread`.
+
+    No training: it shows what the MMD term alone prefers, tight shared spots or many spread-out ones."""
+    defaults = {f.name: f.default for f in fields(script_module(Run("square_a", "husd", 0)).Args)}
+    g = torch.Generator().manual_seed(seed)
+    z, z_indep = torch.randint(0, K, (n,), generator=g), torch.randint(0, K, (n,), generator=g)
+    angle = 2 * math.pi * (z % places).double() / places
+    radius = sep / (2 * math.sin(math.pi / places)) if places > 1 else 0.0  # neighbouring spots `sep` apart
+    states = radius * torch.stack([angle.cos(), angle.sin()], 1) + spread * torch.randn(n, 2, generator=g,
+                                                                                      dtype=torch.float64)
+    eye = torch.eye(K, dtype=torch.float64)
+    return float(mmd.skill_mmd_reward(states, eye[z], eye[z_indep], defaults["mmd_bandwidths"], 31).mean())
+
+
+PLACES_GRID, SPREADS = (1, 2, 3, 4, 5, 10), (0.03, 0.27)  # spreads: those of lambda >= 1e3 and of the default
+
+
+def places_table() -> list[str]:
+    """The MMD term's preference, computed: its value for K = 10 skills in G places of a given spread."""
+    head = "| spread of each spot | " + " | ".join(f"G = {G}" for G in PLACES_GRID) + " |"
+    lines = ["### What the MMD term alone prefers (computed, no training)", "",
+             "HUSD's batch-mean MMD reward (`mmd.skill_mmd_reward` on raw positions, one-hot skills, the default "
+             "bandwidths, batch 32768, R = 31) when the 10 skills end in G spots, 3 apart (skill z at spot z mod G), "
+             "each spot a Gaussian of the given spread (compare the column 'final spread' above).", "",
+             head, "|---|" + "---|" * len(PLACES_GRID)]
+    for spread in SPREADS:
+        lines.append(f"| {spread} | " + " | ".join(f"{mmd_of_places(G, spread):.4f}" for G in PLACES_GRID) + " |")
+    return [*lines, ""]
+
+
 COLUMNS = [("coverage_all_0.5", "cov. all 0.5"), ("coverage_all_0.1", "cov. all 0.1"),
            ("coverage_final_0.5", "cov. final 0.5"), ("coverage_final_0.1", "cov. final 0.1"),
            ("final_state_accuracy", "acc. final"), ("trajectory_accuracy", "acc. traj."),
            ("mi_final_nats", "I(final; z) nats"), ("final_modes", "final modes"), ("mode_purity", "mode purity"),
+           ("final_spread", "final spread"),
            ("mmd_statistic", "MMD-Agg stat.")]
 
 
@@ -510,7 +547,8 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
              "posterior, held out (at most ln K = 2.30 nats for 10 skills, 3.40 for 30). Final modes: the number of "
              f"distinct places the skills end in (single-linkage clusters of the final states, link {MODE_LINK}; a "
              "skill's place is the cluster holding most of its final states; at most K); mode purity: the fraction "
-             "of final states in their skill's place (1: each skill always ends in the same place). MMD-Agg: largest "
+             "of final states in their skill's place (1: each skill always ends in the same place); final spread: "
+             "the mean distance of a skill's final states to their centroid. MMD-Agg: largest "
              "per-bandwidth MMD^2 between (final state, skill) pairs and pairs with shuffled skills; "
              "'rejects' counts the seeds where the test rejects independence at level 0.05. Minutes: mean wall-clock "
              "training time of a run, summed over its resumes (a run whose done.json lacks `time_s_this_process` "
@@ -546,6 +584,7 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
             lam_rows[label] = summary["aggregate"][key]
     if lam_rows:
         lines += table("HUSD's lambda on square_a", lam_rows)
+        lines += places_table()
     batch_rows = {f"{m}, batch {b}": summary["aggregate"][key] for m in ("husd", "cic") for b, key in
                   ((128, f"square_a/{m}"), (256, f"square_a/{m}_batch256")) if key in summary["aggregate"]}
     if any("256" in k for k in batch_rows):

@@ -129,7 +129,10 @@ def test_final_state_modes_match_brute_force_chains():
     tight = np.zeros((10, 20, 2))
     tight[5:] = [3.0, 0.0]
     tight[9, 0] = [0.0, 3.0]
-    assert maze_report.final_state_modes(tight) == {"final_modes": 2.0, "mode_purity": 199 / 200}
+    got = maze_report.final_state_modes(tight)
+    assert (got["final_modes"], got["mode_purity"]) == (2.0, 199 / 200)
+    # skill 9's centroid is (2.85, 0.15): 19 rollouts 0.15 sqrt(2) from it, one 2.85 sqrt(2); the rest 0
+    assert got["final_spread"] == pytest.approx(math.sqrt(2) * (19 * 0.15 + 2.85) / 20 / 10)
     spread = clustered(spread=0.0)[:, :, -1]  # one distinct spot per skill
     assert maze_report.final_state_modes(spread)["final_modes"] >= 9
 
@@ -145,6 +148,33 @@ def test_trajectory_metrics_final_coverage_definition():
 def write_run(root: Path, maze: str, method: str, seed: int, positions: np.ndarray, frames=125_000):
     maze_env.save_trajectories(root / maze / method / f"seed{seed}" / "trajectories.npz", positions,
                                np.eye(positions.shape[0]), layout=maze, frames=frames)
+
+
+def places_mmd_exact(G, K=10, sep=3.0, bandwidths=(0.1, 0.325, 0.55, 0.775, 1.0)):
+    """Population MMD^2 between p(s, z) and p(s) p(z) by enumeration: skill z sits at spot z mod G (a point)."""
+    radius = sep / (2 * math.sin(math.pi / G)) if G > 1 else 0.0
+    spot = np.array([[radius * math.cos(2 * math.pi * (z % G) / G), radius * math.sin(2 * math.pi * (z % G) / G)]
+                     for z in range(K)])
+    ds2 = ((spot[:, None] - spot[None]) ** 2).sum(-1)  # (K, K) squared state distances
+    dz2 = 2.0 * (1 - np.eye(K))  # one-hot skills
+    total = 0.0
+    for b in bandwidths:
+        ks, kz = np.exp(-ds2 / (2 * b * b)), np.exp(-dz2 / (2 * b * b))
+        joint = (ks * kz).mean()  # (s_z, z) against (s_z', z')
+        product = ks.mean() * kz.mean()  # state and skill drawn independently on both sides
+        cross = np.einsum("ac,ab->", ks, kz) / K**3  # (s_a, a) against (s_c, b)
+        total += joint + product - 2 * cross
+    return total / len(bandwidths)
+
+
+def test_mmd_of_places_matches_enumeration_and_prefers_tight_spots():
+    for G in (1, 2, 5, 10):
+        assert maze_report.mmd_of_places(G, 0.0) == pytest.approx(places_mmd_exact(G), abs=2e-3)  # MC sd ~3e-4
+    tight = [maze_report.mmd_of_places(G, 0.03) for G in (1, 2, 4, 10)]
+    spread = [maze_report.mmd_of_places(G, 0.27) for G in (1, 2, 4, 10)]
+    assert tight == sorted(tight) and spread == sorted(spread)  # more spots: more MMD
+    assert all(t > s for t, s in zip(tight[1:], spread[1:], strict=True))  # tighter spots: more MMD
+    assert "| 0.27 |" in "\n".join(maze_report.places_table())
 
 
 def test_report_end_to_end(tmp_path):
