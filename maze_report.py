@@ -58,13 +58,16 @@ EXTRA_PARTS = ("large_lambda",)  # investigations: launched only when named (--p
 # Why the paper's large lambdas collapse on the maze: the same objective with the whole reward x 15 / lambda
 # (the MMD term at the default's size, so the critic regresses rewards of the default's size), and the
 # same with the MMD on the raw position s' instead of the learned embedding g(s'), or at batch 256 (a less noisy
-# MMD estimate: R = 127 instead of 63). (method, flags, label)
+# MMD estimate: R = 127 instead of 63), or with exploration noise 0.05 instead of 0.2 (the MMD term prefers a few
+# tight spots to many spread ones, see places_table; with noise 0.2 a skill is tight only where walls stop the
+# noise, in the few corners near the start; less noise should allow more, separate, tight spots). (method, flags, label)
 LARGE_LAMBDA = tuple(
     (f"husd_lambda{lam}{tag}", ("--mmd-lambda", str(lam), "--intrinsic-reward-scale", str(DEFAULT_LAMBDA / lam),
                                 *space), f"lambda = {lam:g}, reward x {DEFAULT_LAMBDA / lam:g}{label}")
     for lam, tag, space, label in ((10000, "_rescaled", (), ""), (100000, "_rescaled", (), ""),
                                    (10000, "_rescaled_rawspace", ("--mmd-space", "raw"), ", MMD on s'"),
-                                   (10000, "_rescaled_batch256", ("--batch-size", "256"), ", batch 256")))
+                                   (10000, "_rescaled_batch256", ("--batch-size", "256"), ", batch 256"),
+                                   (10000, "_rescaled_noise005", ("--stddev", "0.05"), ", exploration noise 0.05")))
 
 
 @dataclass(frozen=True)

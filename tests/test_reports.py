@@ -258,9 +258,12 @@ def test_study_grid():
         ("husd_lambda10000_rescaled_rawspace",
          ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015", "--mmd-space", "raw")),
         ("husd_lambda10000_rescaled_batch256",
-         ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015", "--batch-size", "256"))]
+         ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015", "--batch-size", "256")),
+        ("husd_lambda10000_rescaled_noise005",
+         ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015", "--stddev", "0.05"))]
     cfg = maze_report.resolved_config(extra[2])
     assert (cfg["intrinsic_reward_scale"], cfg["mmd_lambda"], cfg["mmd_space"]) == (0.0015, 10000, "raw")
+    assert maze_report.resolved_config(extra[4])["stddev"] == 0.05
 
 
 def test_launch_skips_resumes_and_records_failure(tmp_path):
