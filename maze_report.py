@@ -395,7 +395,23 @@ def trajectory_metrics(positions: np.ndarray, layout: str, seed: int) -> dict[st
             "coverage_final_0.1": maze_env.coverage(final, layout, 0.1),
             "final_state_accuracy": disc["final_state_accuracy"], "trajectory_accuracy": disc["trajectory_accuracy"],
             "mi_final_nats": mutual_information_bound(final, seed), **final_state_modes(final),
+            "final_in_corner": corner_share(final, layout),
             **independence_test(final, layout, seed)}
+
+
+CORNER_TOL = 0.02  # a step is at most action_range (0.2) long; walls stop the noise exactly at the wall
+
+
+def corner_share(final: np.ndarray, layout: str, tol: float = CORNER_TOL) -> float:
+    """Fraction of final states (..., 2) in a corner: within `tol` of a vertical and of a horizontal wall
+    segment of the layout (exploration noise cannot spread a state that two walls hold)."""
+    walls = maze_env.get_layout(layout).walls  # (W, 2, 2) axis-aligned unit segments
+    p = final.reshape(-1, 1, 2)
+    lo, hi = walls.min(1)[None], walls.max(1)[None]  # (1, W, 2)
+    dist = np.linalg.norm(p - np.clip(p, lo, hi), axis=-1)  # (N, W): point to segment
+    vertical = np.isclose(walls[:, 0, 0], walls[:, 1, 0])
+    near = dist <= tol
+    return float(np.mean(near[:, vertical].any(1) & near[:, ~vertical].any(1)))
 
 
 def mmd_of_places(places: int, spread: float, K: int = 10, n: int = 32768, sep: float = 3.0, seed: int = 0) -> float:
@@ -435,7 +451,7 @@ COLUMNS = [("coverage_all_0.5", "cov. all 0.5"), ("coverage_all_0.1", "cov. all 
            ("coverage_final_0.5", "cov. final 0.5"), ("coverage_final_0.1", "cov. final 0.1"),
            ("final_state_accuracy", "acc. final"), ("trajectory_accuracy", "acc. traj."),
            ("mi_final_nats", "I(final; z) nats"), ("final_modes", "final modes"), ("mode_purity", "mode purity"),
-           ("final_spread", "final spread"),
+           ("final_spread", "final spread"), ("final_in_corner", "final in corner"),
            ("mmd_statistic", "MMD-Agg stat.")]
 
 
@@ -551,7 +567,8 @@ def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
              f"distinct places the skills end in (single-linkage clusters of the final states, link {MODE_LINK}; a "
              "skill's place is the cluster holding most of its final states; at most K); mode purity: the fraction "
              "of final states in their skill's place (1: each skill always ends in the same place); final spread: "
-             "the mean distance of a skill's final states to their centroid. MMD-Agg: largest "
+             "the mean distance of a skill's final states to their centroid; final in corner: the fraction of final "
+             f"states within {CORNER_TOL} of a vertical and a horizontal wall. MMD-Agg: largest "
              "per-bandwidth MMD^2 between (final state, skill) pairs and pairs with shuffled skills; "
              "'rejects' counts the seeds where the test rejects independence at level 0.05. Minutes: mean wall-clock "
              "training time of a run, summed over its resumes (a run whose done.json lacks `time_s_this_process` "

@@ -167,6 +167,19 @@ def places_mmd_exact(G, K=10, sep=3.0, bandwidths=(0.1, 0.325, 0.55, 0.775, 1.0)
     return total / len(bandwidths)
 
 
+def test_corner_share_definition():
+    lay = maze_env.get_layout("square_a")
+    vert = [w for w in lay.walls if w[0, 0] == w[1, 0]]
+    hori = [w for w in lay.walls if w[0, 1] == w[1, 1]]
+    ends_h = {tuple(e) for w in hori for e in w}
+    corner = next(tuple(e) for w in vert for e in w if tuple(e) in ends_h)  # where the two kinds meet
+    mid = vert[0].mean(0)  # half a cell from every horizontal wall
+    pts = np.array([corner, np.add(corner, [0.01, -0.01]), mid, lay.start, np.add(corner, [0.1, 0.1])])
+    got = [maze_report.corner_share(p[None], "square_a") for p in pts]
+    assert got == [1.0, 1.0, 0.0, 0.0, 0.0]
+    assert maze_report.corner_share(pts, "square_a") == pytest.approx(2 / 5)
+
+
 def test_mmd_of_places_matches_enumeration_and_prefers_tight_spots():
     for G in (1, 2, 5, 10):
         assert maze_report.mmd_of_places(G, 0.0) == pytest.approx(places_mmd_exact(G), abs=2e-3)  # MC sd ~3e-4
