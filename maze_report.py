@@ -55,12 +55,11 @@ DEFAULT_LAMBDA = 15  # husd_ddpg.py's default: the `husd` run, shown in the abla
 PAPER_FRAMES = 125_000
 PARTS = ("core", "tree30", "lambda", "batch256")
 EXTRA_PARTS = ("large_lambda",)  # investigations: launched only when named (--part large_lambda)
-# Why the paper's large lambdas collapse on the maze: the same objective with the whole reward x 15 / lambda
-# (the MMD term at the default's size, so the critic regresses rewards of the default's size), and the
-# same with the MMD on the raw position s' instead of the learned embedding g(s'), or at batch 256 (a less noisy
-# MMD estimate: R = 127 instead of 63), or with exploration noise 0.05 instead of 0.2 (the MMD term prefers a few
-# tight spots to many spread ones, see places_table; with noise 0.2 a skill is tight only where walls stop the
-# noise, in the few corners near the start; less noise should allow more, separate, tight spots). (method, flags, label)
+# Why the paper's large lambdas collapse on the maze (README, claim iii). Each probe keeps lambda's objective with
+# the whole reward x 15 / lambda (the critic then regresses rewards of the default's size) and changes one more
+# thing: the MMD on the raw position s' instead of the embedding g(s'), batch 256 (R = 127 instead of 63: a less
+# noisy MMD estimate), or exploration noise 0.05 instead of 0.2 (do walls have to hold a tight skill?).
+# (method, flags, label)
 LARGE_LAMBDA = tuple(
     (f"husd_lambda{lam}{tag}", ("--mmd-lambda", str(lam), "--intrinsic-reward-scale", str(DEFAULT_LAMBDA / lam),
                                 *space), f"lambda = {lam:g}, reward x {DEFAULT_LAMBDA / lam:g}{label}")
@@ -385,20 +384,6 @@ def final_state_modes(final: np.ndarray, link: float = MODE_LINK) -> dict[str, f
             "final_spread": float(spread)}
 
 
-def trajectory_metrics(positions: np.ndarray, layout: str, seed: int) -> dict[str, float]:
-    """Every number of the study for one set of sampled trajectories (K, M, T+1, 2)."""
-    final = positions[:, :, -1]
-    disc = maze_env.skill_discriminability(positions, seed=seed)
-    return {"coverage_all_0.5": maze_env.coverage(positions, layout, 0.5),
-            "coverage_all_0.1": maze_env.coverage(positions, layout, 0.1),
-            "coverage_final_0.5": maze_env.coverage(final, layout, 0.5),
-            "coverage_final_0.1": maze_env.coverage(final, layout, 0.1),
-            "final_state_accuracy": disc["final_state_accuracy"], "trajectory_accuracy": disc["trajectory_accuracy"],
-            "mi_final_nats": mutual_information_bound(final, seed), **final_state_modes(final),
-            "final_in_corner": corner_share(final, layout),
-            **independence_test(final, layout, seed)}
-
-
 CORNER_TOL = 0.02  # a step is at most action_range (0.2) long; walls stop the noise exactly at the wall
 
 
@@ -414,13 +399,31 @@ def corner_share(final: np.ndarray, layout: str, tol: float = CORNER_TOL) -> flo
     return float(np.mean(near[:, vertical].any(1) & near[:, ~vertical].any(1)))
 
 
-def mmd_of_places(places: int, spread: float, K: int = 10, n: int = 32768, sep: float = 3.0, seed: int = 0) -> float:
+def trajectory_metrics(positions: np.ndarray, layout: str, seed: int) -> dict[str, float]:
+    """Every number of the study for one set of sampled trajectories (K, M, T+1, 2)."""
+    final = positions[:, :, -1]
+    disc = maze_env.skill_discriminability(positions, seed=seed)
+    return {"coverage_all_0.5": maze_env.coverage(positions, layout, 0.5),
+            "coverage_all_0.1": maze_env.coverage(positions, layout, 0.1),
+            "coverage_final_0.5": maze_env.coverage(final, layout, 0.5),
+            "coverage_final_0.1": maze_env.coverage(final, layout, 0.1),
+            "final_state_accuracy": disc["final_state_accuracy"], "trajectory_accuracy": disc["trajectory_accuracy"],
+            "mi_final_nats": mutual_information_bound(final, seed), **final_state_modes(final),
+            "final_in_corner": corner_share(final, layout),
+            **independence_test(final, layout, seed)}
+
+
+PLACES_BATCH, PLACES_R = 32768, 31  # many independent samples, few pairs each: Monte Carlo sd ~3e-4
+
+
+def mmd_of_places(places: int, spread: float, K: int = 10, sep: float = 3.0, seed: int = 0) -> float:
     """HUSD's batch-mean MMD reward (`mmd.skill_mmd_reward`; states = raw positions, one-hot skills, the
     script's default bandwidths) when the K skills end in `places` spots: skill z at spot z mod `places`
     (the spots `sep` apart on a circle, far beyond the widest kernel) with isotropic Gaussian `spread`.
 
     No training: it shows what the MMD term alone prefers, tight shared spots or many spread-out ones."""
-    defaults = {f.name: f.default for f in fields(script_module(Run("square_a", "husd", 0)).Args)}
+    bandwidths = script_module(Run("square_a", "husd", 0)).Args.mmd_bandwidths  # the dataclass default
+    n = PLACES_BATCH
     g = torch.Generator().manual_seed(seed)
     z, z_indep = torch.randint(0, K, (n,), generator=g), torch.randint(0, K, (n,), generator=g)
     angle = 2 * math.pi * (z % places).double() / places
@@ -428,7 +431,7 @@ def mmd_of_places(places: int, spread: float, K: int = 10, n: int = 32768, sep: 
     states = radius * torch.stack([angle.cos(), angle.sin()], 1) + spread * torch.randn(n, 2, generator=g,
                                                                                       dtype=torch.float64)
     eye = torch.eye(K, dtype=torch.float64)
-    return float(mmd.skill_mmd_reward(states, eye[z], eye[z_indep], defaults["mmd_bandwidths"], 31).mean())
+    return float(mmd.skill_mmd_reward(states, eye[z], eye[z_indep], bandwidths, PLACES_R).mean())
 
 
 PLACES_GRID, SPREADS = (1, 2, 3, 4, 5, 10), (0.03, 0.27)  # spreads: those of lambda >= 1e3 and of the default
@@ -439,8 +442,9 @@ def places_table() -> list[str]:
     head = "| spread of each spot | " + " | ".join(f"G = {G}" for G in PLACES_GRID) + " |"
     lines = ["### What the MMD term alone prefers (computed, no training)", "",
              "HUSD's batch-mean MMD reward (`mmd.skill_mmd_reward` on raw positions, one-hot skills, the default "
-             "bandwidths, batch 32768, R = 31) when the 10 skills end in G spots, 3 apart (skill z at spot z mod G), "
-             "each spot a Gaussian of the given spread (compare the column 'final spread' above).", "",
+             f"bandwidths, batch {PLACES_BATCH}, R = {PLACES_R}) when the 10 skills end in G spots, 3 apart "
+             "(skill z at spot z mod G), each spot a Gaussian of the given spread (compare the column 'final "
+             "spread' above).", "",
              head, "|---|" + "---|" * len(PLACES_GRID)]
     for spread in SPREADS:
         lines.append(f"| {spread} | " + " | ".join(f"{mmd_of_places(G, spread):.4f}" for G in PLACES_GRID) + " |")
