@@ -65,6 +65,10 @@ class Args:
     """write checkpoint.pt every this many frames, at the next episode end (0: only when the run ends)"""
     snapshot_path: str | None = None
     """the pretraining snapshot to finetune (finetune mode)"""
+    from_scratch: bool = False
+    """finetune without a snapshot: the from-scratch control (URLB's `ddpg` row, exp_name "ddpg"): the same
+    DDPG, networks and finetuning loop from a fresh initialisation, no skill input, random actions for the
+    first num_seed_frames"""
     progress: bool = True
     """show a tqdm progress bar"""
 
@@ -151,10 +155,19 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
         raise ValueError("the maze has no extrinsic reward to finetune on; finetune on a URLB task (e.g. walker_run)")
     args.env_id = name
     snapshot = None
-    if args.mode == "finetune":
+    if args.from_scratch:  # the control: nothing pretrained, no skills
+        if args.mode != "finetune" or args.snapshot_path:
+            raise ValueError("--from-scratch is the finetuning control: use it with --mode finetune and without "
+                             "--snapshot-path")
+        if args.skill_dim not in (None, 0):
+            raise ValueError(f"--from-scratch has no skills; drop --skill-dim={args.skill_dim}")
+        if args.exp_name == Path(__file__).stem:
+            args.exp_name = "ddpg"
+        args.skill_dim, args.skill_type = 0, "none"
+    elif args.mode == "finetune":
         if not args.snapshot_path:
             raise ValueError("--mode finetune needs --snapshot-path PATH (a snapshot_<frames>.pt written by "
-                             "pretraining)")
+                             "pretraining), or --from-scratch for the control")
         snapshot = load_snapshot(args.snapshot_path, args)
         for k in ("hidden_dim", "icm_rep_dim"):  # the architecture comes from the snapshot
             given, stored = getattr(args, k), snapshot["args"][k]

@@ -65,6 +65,10 @@ class Args:
     """write checkpoint.pt every this many frames, at the next episode end (0: only when the run ends)"""
     snapshot_path: str | None = None
     """the pretraining snapshot to finetune (finetune mode)"""
+    from_scratch: bool = False
+    """finetune without a snapshot: the from-scratch control (URLB's `ddpg` row, exp_name "ddpg"): the same
+    DDPG, networks and finetuning loop from a fresh initialisation, no skill input, random actions for the
+    first num_seed_frames"""
     progress: bool = True
     """show a tqdm progress bar"""
 
@@ -151,10 +155,19 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
         raise ValueError("the maze has no extrinsic reward to finetune on; finetune on a URLB task (e.g. walker_run)")
     args.env_id = name
     snapshot = None
-    if args.mode == "finetune":
+    if args.from_scratch:  # the control: nothing pretrained, no skills
+        if args.mode != "finetune" or args.snapshot_path:
+            raise ValueError("--from-scratch is the finetuning control: use it with --mode finetune and without "
+                             "--snapshot-path")
+        if args.skill_dim not in (None, 0):
+            raise ValueError(f"--from-scratch has no skills; drop --skill-dim={args.skill_dim}")
+        if args.exp_name == Path(__file__).stem:
+            args.exp_name = "ddpg"
+        args.skill_dim, args.skill_type = 0, "none"
+    elif args.mode == "finetune":
         if not args.snapshot_path:
             raise ValueError("--mode finetune needs --snapshot-path PATH (a snapshot_<frames>.pt written by "
-                             "pretraining)")
+                             "pretraining), or --from-scratch for the control")
         snapshot = load_snapshot(args.snapshot_path, args)
         for k in ("hidden_dim", "skill_dim"):  # the architecture comes from the snapshot
             given, stored = getattr(args, k), snapshot["args"][k]
@@ -171,7 +184,7 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
     if args.skill_dim is None:
         args.skill_dim = 16 if big else 10
     if args.sweep_steps_per_skill is None:
-        args.sweep_steps_per_skill = max(1, args.num_seed_frames // args.skill_dim)
+        args.sweep_steps_per_skill = max(1, args.num_seed_frames // max(1, args.skill_dim))
     positive = {"num_train_frames": args.num_train_frames, "batch_size": args.batch_size,
                 "hidden_dim": args.hidden_dim, "skill_dim": args.skill_dim, "nstep": args.nstep,
                 "update_every_steps": args.update_every_steps, "num_eval_episodes": args.num_eval_episodes,
@@ -179,6 +192,8 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
                 "buffer_size": args.buffer_size, "sweep_steps_per_skill": args.sweep_steps_per_skill,
                 "contrastive_steps": args.contrastive_steps,
                 "num_eval_trajectories": args.num_eval_trajectories}
+    if args.from_scratch:
+        del positive["skill_dim"]  # the control has none
     bad = [f"--{k.replace('_', '-')}={v}" for k, v in positive.items() if v < 1]
     if bad or args.num_seed_frames < 0 or args.checkpoint_every < 0:
         bad = ", ".join(bad) or "--num-seed-frames / --checkpoint-every (>= 0)"
@@ -357,6 +372,8 @@ class ReplayBuffer:
 # Skills
 # ---------------------------------------------------------------------------------------------
 def sample_skill(args: Args, rng: np.random.Generator) -> np.ndarray:
+    if args.skill_type == "none":  # the from-scratch control: an empty vector (draws nothing from `rng`)
+        return np.zeros(0, dtype=np.float32)
     if args.skill_type == "onehot":
         return np.eye(args.skill_dim, dtype=np.float32)[rng.integers(args.skill_dim)]
     return rng.uniform(0.0, 1.0, size=args.skill_dim).astype(np.float32)
@@ -364,6 +381,8 @@ def sample_skill(args: Args, rng: np.random.Generator) -> np.ndarray:
 
 def sweep_skills(args: Args) -> np.ndarray:
     """(K, K) each one-hot skill, tried one after the other at the start of finetuning."""
+    if args.skill_type == "none":  # the from-scratch control: no sweep, random actions first
+        return np.zeros((0, 0), dtype=np.float32)
     return np.eye(args.skill_dim, dtype=np.float32)
 
 
@@ -419,7 +438,7 @@ class Agent:
         self.critic = Critic(inp, act_dim, args.hidden_dim).to(device)
         self.critic_target = Critic(inp, act_dim, args.hidden_dim).to(device)
         self.critic_target.load_state_dict(self.critic.state_dict())
-        self.becl = BeCL(obs_dim, args.skill_dim, args.hidden_dim).to(device)
+        self.becl = BeCL(obs_dim, args.skill_dim or 1, args.hidden_dim).to(device)  # (the control: unused, width 1)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=args.lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=args.lr, fused=True)
         self.becl_opt = torch.optim.Adam(self.becl.parameters(), lr=args.lr, fused=True)

@@ -66,6 +66,10 @@ class Args:
     """write checkpoint.pt every this many frames, at the next episode end (0: only when the run ends)"""
     snapshot_path: str | None = None
     """the pretraining snapshot to finetune (finetune mode)"""
+    from_scratch: bool = False
+    """finetune without a snapshot: the from-scratch control (URLB's `ddpg` row, exp_name "ddpg"): the same
+    DDPG, networks and finetuning loop from a fresh initialisation, no skill input, random actions for the
+    first num_seed_frames"""
     progress: bool = True
     """show a tqdm progress bar"""
 
@@ -175,10 +179,19 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
         raise ValueError("the maze has no extrinsic reward to finetune on; finetune on a URLB task (e.g. walker_run)")
     args.env_id = name
     snapshot = None
-    if args.mode == "finetune":
+    if args.from_scratch:  # the control: nothing pretrained, no skills
+        if args.mode != "finetune" or args.snapshot_path:
+            raise ValueError("--from-scratch is the finetuning control: use it with --mode finetune and without "
+                             "--snapshot-path")
+        if args.skill_dim not in (None, 0):
+            raise ValueError(f"--from-scratch has no skills; drop --skill-dim={args.skill_dim}")
+        if args.exp_name == Path(__file__).stem:
+            args.exp_name = "ddpg"
+        args.skill_dim, args.skill_type = 0, "none"
+    elif args.mode == "finetune":
         if not args.snapshot_path:
             raise ValueError("--mode finetune needs --snapshot-path PATH (a snapshot_<frames>.pt written by "
-                             "pretraining)")
+                             "pretraining), or --from-scratch for the control")
         snapshot = load_snapshot(args.snapshot_path, args)
         for k in ("hidden_dim", "skill_dim", "skill_type"):  # the architecture comes from the snapshot
             given, stored = getattr(args, k), snapshot["args"][k]
@@ -203,6 +216,8 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
                 "buffer_size": args.buffer_size, "num_sweep_skills": args.num_sweep_skills,
                 "sweep_steps_per_skill": args.sweep_steps_per_skill, "knn_k": args.knn_k, "mmd_r": args.mmd_r,
                 "num_eval_trajectories": args.num_eval_trajectories}
+    if args.from_scratch:
+        del positive["skill_dim"]  # the control has none
     bad = [f"--{k.replace('_', '-')}={v}" for k, v in positive.items() if v < 1]
     if bad or args.num_seed_frames < 0 or args.checkpoint_every < 0:
         bad = ", ".join(bad) or "--num-seed-frames / --checkpoint-every (>= 0)"
@@ -383,6 +398,8 @@ class ReplayBuffer:
 # Skills
 # ---------------------------------------------------------------------------------------------
 def sample_skill(args: Args, rng: np.random.Generator) -> np.ndarray:
+    if args.skill_type == "none":  # the from-scratch control: an empty vector (draws nothing from `rng`)
+        return np.zeros(0, dtype=np.float32)
     if args.skill_type == "onehot":
         return np.eye(args.skill_dim, dtype=np.float32)[rng.integers(args.skill_dim)]
     return rng.uniform(0.0, 1.0, size=args.skill_dim).astype(np.float32)
@@ -391,6 +408,8 @@ def sample_skill(args: Args, rng: np.random.Generator) -> np.ndarray:
 def sweep_skills(args: Args) -> np.ndarray:
     """(S, skill_dim) skills tried one after the other at the start of finetuning (HUSD paper): c * ones
     for c in linspace(0, 1, num_sweep_skills); for one-hot skills, each of them."""
+    if args.skill_type == "none":  # the from-scratch control: no sweep, random actions first
+        return np.zeros((0, 0), dtype=np.float32)
     if args.skill_type == "onehot":
         return np.eye(args.skill_dim, dtype=np.float32)
     return np.linspace(0.0, 1.0, args.num_sweep_skills, dtype=np.float32)[:, None] * np.ones(args.skill_dim, np.float32)
@@ -399,7 +418,7 @@ def sweep_skills(args: Args) -> np.ndarray:
 def raw_skill_scale(args: Args) -> float:
     """Scale so that two independent skills are sqrt(2) apart on average in squared distance, like
     orthogonal unit vectors: 1 for one-hot skills, sqrt(12 / d) for U[0,1]^d (E||z - z'||^2 = d / 6)."""
-    return 1.0 if args.skill_type == "onehot" else math.sqrt(12.0 / args.skill_dim)
+    return math.sqrt(12.0 / args.skill_dim) if args.skill_type == "uniform" else 1.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -454,7 +473,7 @@ class Agent:
         self.critic = Critic(inp, act_dim, args.hidden_dim).to(device)
         self.critic_target = Critic(inp, act_dim, args.hidden_dim).to(device)
         self.critic_target.load_state_dict(self.critic.state_dict())
-        self.cic = CIC(obs_dim, args.skill_dim, args.hidden_dim).to(device)
+        self.cic = CIC(obs_dim, args.skill_dim or 1, args.hidden_dim).to(device)  # (the control: unused, width 1)
         self.rms = mmd.RunningMeanStd().to(device)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=args.lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=args.lr, fused=True)

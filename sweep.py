@@ -1,12 +1,13 @@
 """Launch the URLB protocol as a grid of runs on SLURM or on this machine, through submitit.
 
     python sweep.py --dry-run                                   # print the full protocol's commands
-    python sweep.py --launcher slurm --partition gpu            # 4 methods x 3 domains x 12 seeds, then finetuning
+    python sweep.py --launcher slurm --partition gpu            # 4 methods x 3 domains x 12 seeds, finetuning, control
     python sweep.py --launcher local --workers 2 --domains walker --seeds 0 1 --pretrain-frames 6000 ...
 
 The grid: every script x domain x seed pretrains (`runs/urlb/pretrain/<domain>/<exp_name>/seed<k>/`),
 then every script x task x seed finetunes from that run's snapshot
-(`runs/urlb/finetune/<task>/<exp_name>/seed<k>/`, the folders `urlb_report.py` reads). A finetuning job
+(`runs/urlb/finetune/<task>/<exp_name>/seed<k>/`, the folders `urlb_report.py` reads), and the
+from-scratch control `ddpg` finetunes every task x seed with no snapshot. A finetuning job
 depends on its pretraining job: on SLURM through `--dependency=afterok`, locally it starts once that job
 has succeeded. A run that is complete (done.json, and for pretraining its final snapshot) is skipped;
 every other one is started with `--resume`, so an interrupted run continues from its checkpoint and the
@@ -29,14 +30,18 @@ import urlb_env
 
 ROOT = Path(__file__).resolve().parent
 SCRIPTS = ("husd_ddpg.py", "cic_ddpg.py", "apt_ddpg.py", "becl_ddpg.py")
+CONTROL = "ddpg"
+"""the from-scratch control: no pretraining job; each task and seed finetunes `CONTROL_SCRIPT --from-scratch`"""
+CONTROL_SCRIPT = "husd_ddpg.py"
 OWNED_FLAGS = {"--mode", "--env-id", "--seed", "--run-dir", "--snapshot-path", "--num-train-frames", "--resume",
                "--snapshot-frames", "--checkpoint-every", "--threads"}
 
 
 @dataclass
 class Args:
-    scripts: tuple[str, ...] = SCRIPTS
-    """algorithm scripts to run (each one's exp_name is its file name without .py)"""
+    scripts: tuple[str, ...] = (*SCRIPTS, CONTROL)
+    """algorithm scripts to run (each one's exp_name is its file name without .py), and `ddpg`: the
+    from-scratch control (finetuning only, no snapshot)"""
     domains: tuple[str, ...] = tuple(urlb_env.DOMAINS)
     """URLB domains to pretrain on"""
     tasks: tuple[str, ...] = ()
@@ -95,9 +100,9 @@ def exp_name(script: str) -> str:
 
 
 def validate(a: Args) -> None:
-    bad_scripts = [s for s in a.scripts if Path(s).name not in SCRIPTS]
+    bad_scripts = [s for s in a.scripts if Path(s).name not in (*SCRIPTS, CONTROL)]
     if bad_scripts:
-        raise ValueError(f"unknown script(s) {bad_scripts}; allowed: {', '.join(SCRIPTS)}")
+        raise ValueError(f"unknown script(s) {bad_scripts}; allowed: {', '.join(SCRIPTS)}, {CONTROL}")
     bad = [d for d in a.domains if d not in urlb_env.DOMAINS]
     if bad:
         raise ValueError(f"unknown domain(s) {bad}; allowed: {', '.join(urlb_env.DOMAINS)}")
@@ -146,9 +151,10 @@ def build_jobs(a: Args) -> list[Job]:
     tasks = a.tasks or tuple(t for t in urlb_env.TASKS if urlb_env.domain_of(t) in a.domains)
     snapshot_frames = sorted({f for f in (100_000, 500_000, 1_000_000) if f < a.pretrain_frames} | {snap})
     for script in a.scripts:
-        path = str(ROOT / Path(script).name)
+        control = Path(script).name == CONTROL
+        path = str(ROOT / (CONTROL_SCRIPT if control else Path(script).name))
         for seed in a.seeds:
-            for domain in a.domains:
+            for domain in a.domains if not control else ():
                 d = pretrain_dir(a, script, domain, seed)
                 cmd = [sys.executable, path, "--mode", "pretrain", "--env-id", domain, "--seed", str(seed),
                        "--run-dir", str(d), "--num-train-frames", str(a.pretrain_frames),
@@ -158,17 +164,17 @@ def build_jobs(a: Args) -> list[Job]:
                     jobs.append(Job(f"pretrain/{domain}/{exp_name(script)}/seed{seed}", cmd, d, complete))
             for task in tasks:
                 domain = urlb_env.domain_of(task)
-                snapshot = pretrain_dir(a, script, domain, seed) / f"snapshot_{snap}.pt"
+                snapshot = None if control else pretrain_dir(a, script, domain, seed) / f"snapshot_{snap}.pt"
                 d = finetune_dir(a, script, task, seed)
+                start = ["--from-scratch"] if control else ["--snapshot-path", str(snapshot)]
                 cmd = [sys.executable, path, "--mode", "finetune", "--env-id", task, "--seed", str(seed),
-                       "--run-dir", str(d), "--snapshot-path", str(snapshot),
-                       "--num-train-frames", str(a.finetune_frames), *common]
-                parent = f"pretrain/{domain}/{exp_name(script)}/seed{seed}"
+                       "--run-dir", str(d), *start, "--num-train-frames", str(a.finetune_frames), *common]
+                parent = None if control else f"pretrain/{domain}/{exp_name(script)}/seed{seed}"
                 if a.stage in ("both", "finetune"):
                     jobs.append(Job(f"finetune/{task}/{exp_name(script)}/seed{seed}", cmd, d,
                                     (d / "done.json").exists(), parent if a.stage == "both" else None, snapshot))
     if a.stage == "finetune":  # nothing to wait for: every snapshot must already exist
-        missing = [str(j.snapshot) for j in jobs if not j.complete and not j.snapshot.exists()]
+        missing = [str(j.snapshot) for j in jobs if not j.complete and j.snapshot and not j.snapshot.exists()]
         if missing:
             raise FileNotFoundError(f"--stage finetune: {len(missing)} snapshot(s) missing, e.g. {missing[0]}; "
                                     "run the pretraining stage first (or --stage both)")
