@@ -310,11 +310,14 @@ def cpc_loss(query: torch.Tensor, key: torch.Tensor, temperature: float) -> torc
 
 
 def explore(mu: torch.Tensor, std: float, gen: torch.Generator, clip: float | None = None) -> torch.Tensor:
-    """mu + N(0, std^2) noise (clipped to +-clip when given), clamped to [-1, 1]."""
+    """mu + N(0, std^2) noise (clipped to +-clip when given), clamped to [-1 + 1e-6, 1 - 1e-6] straight-through,
+    as URLB's TruncatedNormal: the value is clamped, the gradient passes as if it were not, so a sample pushed
+    past the bound still tells the actor which way to move."""
     noise = torch.randn(mu.shape, generator=gen, device=mu.device) * std
     if clip is not None:
         noise = noise.clamp(-clip, clip)
-    return (mu + noise).clamp(-1.0, 1.0)
+    x = mu + noise
+    return x - x.detach() + x.detach().clamp(-1.0 + 1e-6, 1.0 - 1e-6)
 
 
 # ---------------------------------------------------------------------------------------------

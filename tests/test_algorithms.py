@@ -341,3 +341,40 @@ def test_husd_without_its_mmd_term_is_cic(tmp_path):
         assert all(torch.equal(pa[part][k], pb[part][k]) for k in pa[part])
     run("husd_ddpg", tmp_path / "husd15", mmd_lambda=15.0, **kw)  # the MMD term does change the run
     assert not np.array_equal(a, np.load(tmp_path / "husd15" / "trajectories.npz")["positions"])
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_actor_gradient_passes_straight_through_the_action_clamp(script):
+    """URLB's TruncatedNormal: a sample mu + noise beyond [-1, 1] is clamped in value only, so the actor's
+    gradient is dQ/da at the clamped action, passed to mu unchanged. Reference: that gradient computed by
+    hand from the same noise, with the clamp applied to a detached copy."""
+    import copy
+
+    mod = load(script)
+    args, _ = mod.resolve(mod.Args(env_id="square_a", hidden_dim=16, batch_size=64))
+    torch.manual_seed(0)
+    agent = mod.Agent(args, 3, 2, torch.device("cpu"))
+    with torch.no_grad():
+        agent.actor.policy[-1].weight.mul_(30.0)  # a saturated policy: most samples fall outside [-1, 1]
+    g = torch.Generator().manual_seed(1)
+    x = torch.randn(64, 3 + args.skill_dim, generator=g)
+    actor0 = copy.deepcopy(agent.actor)
+    gen = torch.Generator().manual_seed(7)
+    agent.update_actor(x, gen)
+    got = [p.grad.clone() for p in agent.actor.parameters()]
+
+    gen_ref = torch.Generator().manual_seed(7)
+    mu = actor0(x)
+    noise = (torch.randn(mu.shape, generator=gen_ref) * args.stddev).clamp(-args.stddev_clip, args.stddev_clip)
+    raw = (mu + noise).detach()
+    saturated = (raw.abs() > 1).float().mean()
+    assert saturated > 0.3  # the case the fix is about
+    a = raw.clamp(-1 + 1e-6, 1 - 1e-6).requires_grad_(True)
+    dq_da = torch.autograd.grad(-torch.min(*agent.critic(x, a)).mean(), a)[0]
+    ref = torch.autograd.grad((mu * dq_da).sum(), list(actor0.parameters()), retain_graph=True)
+    for gr, rf in zip(got, ref, strict=True):
+        torch.testing.assert_close(gr, rf, rtol=1e-4, atol=1e-6)
+    # a hard clamp would give a different gradient (zero through every saturated sample)
+    hard = torch.autograd.grad(-torch.min(*agent.critic(x, (mu + noise).clamp(-1, 1))).mean(),
+                               list(actor0.parameters()))
+    assert not torch.allclose(hard[-1], ref[-1], rtol=1e-3)
