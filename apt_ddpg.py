@@ -8,6 +8,7 @@ import csv
 import json
 import os
 import random
+import re
 import subprocess
 import sys
 import time
@@ -454,7 +455,7 @@ class Agent:
     def intrinsic_reward(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """(B, 1) r = r_entropy (with the just-updated representation), and metrics."""
         a = self.args
-        rep = self.icm.trunk(b["next_obs"])  # s' = the n-step next observation
+        rep = self.icm.trunk(b["obs"])  # as URLB's get_rep: the trunk of the transition's first observation
         r_ent = mmd.particle_entropy_reward(rep, rep, a.knn_k, self.rms if a.knn_rms else None, a.knn_clip)
         metrics = {"charts/r_entropy": r_ent.mean(), "charts/r_entropy_std": r_ent.std()}
         return r_ent.unsqueeze(1), metrics
@@ -772,6 +773,13 @@ def main(args: Args) -> dict:
                 sps = int((step - start_step) / (time.time() - start_time))
                 writer.add_scalar("charts/SPS", sps, step)
 
+        # evaluation and snapshots before a checkpoint of the same step, so that a resumed run never skips them
+        if not args.is_maze and step % args.eval_every_frames == 0:
+            log_eval(step)
+        pretraining_urlb = not args.is_maze and args.mode == "pretrain"
+        if pretraining_urlb and step in args.snapshot_frames and step < args.num_train_frames:
+            save_snapshot(step)
+
         # episode end: the final observation closes the episode in the buffer
         if term or trunc:
             rb.add(obs, None, 0.0, skill, False)
@@ -784,12 +792,6 @@ def main(args: Args) -> dict:
             obs, _ = env.reset()
             skill = sample_skill(args, rng) if args.mode == "pretrain" else skill
             ep_return, ep_len, first = 0.0, 0, True
-
-        if not args.is_maze and step % args.eval_every_frames == 0:
-            log_eval(step)
-        pretraining_urlb = not args.is_maze and args.mode == "pretrain"
-        if pretraining_urlb and step in args.snapshot_frames and step < args.num_train_frames:
-            save_snapshot(step)
     bar.close()
     check_finite(sums, step)
 
@@ -806,6 +808,9 @@ def main(args: Args) -> dict:
               f"{result['trajectory_accuracy']:.3f} (chance {result['chance']:.3f}); picture: {run_dir / 'skills.png'}")
     elif step % args.eval_every_frames != 0:
         log_eval(step)
+    env.close()
+    if eval_env is not None:
+        eval_env.close()  # writes the video of the last evaluation episode
     writer.close()
     atomic_write_json(done_path, result)
     if ckpt_path.exists():
@@ -833,5 +838,12 @@ if __name__ == "__main__":
     cli_args = tyro.cli(Args)
     try:
         main(cli_args)
-    except (ValueError, FileNotFoundError, FileExistsError, FloatingPointError) as e:
+    except (ValueError, OSError, FloatingPointError) as e:  # bad input, missing files or libraries, divergence
         sys.exit(f"error: {e}")
+    except (MemoryError, RuntimeError) as e:  # an allocation that cannot succeed, e.g. a huge --hidden-dim
+        text = str(e)
+        if not isinstance(e, MemoryError) and "allocate" not in text and "out of memory" not in text:
+            raise
+        asked = re.search(r"allocate (\d+) bytes", text)
+        detail = f"{int(asked.group(1)) / 2**30:,.1f} GiB requested" if asked else text.splitlines()[0] if text else ""
+        sys.exit(f"error: out of memory ({detail}); lower --hidden-dim, --batch-size or --buffer-size")

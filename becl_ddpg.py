@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import random
+import re
 import subprocess
 import sys
 import time
@@ -269,18 +271,19 @@ class BeCL(nn.Module):
 
 
 def becl_loss(features: torch.Tensor, skill: torch.Tensor, temperature: float) -> torch.Tensor:
-    """(B,) per-sample loss -log(pos_i / (neg_i + 1e-6) + 1e-6): sim = exp(F F^T / T); pos_i = sim with the
-    first other sample of the same skill (none: the first sample of the batch, an arbitrary choice as in
-    BeCL's code); neg_i = sum of sim over all other samples."""
-    sim = torch.exp(features @ features.T / temperature)  # (B, B)
-    B = len(sim)
-    eye = torch.eye(B, dtype=torch.bool, device=sim.device)
+    """(B,) per-sample loss -log(pos_i / (neg_i + 1e-6) + 1e-6), as BeCL's code: the logits F F^T / T of the
+    other samples, shifted by their row maximum, sim = exp(logits); pos_i = sim with the first other sample
+    of the same skill (none in the batch: the first other sample, an arbitrary choice of BeCL's code);
+    neg_i = sum of sim over all other samples."""
+    B = len(features)
+    eye = torch.eye(B, dtype=torch.bool, device=features.device)
+    logits = (features @ features.T / temperature).masked_fill(eye, -math.inf)  # (B, B), self excluded
+    sim = torch.exp(logits - logits.max(1, keepdim=True).values)
     label = skill.argmax(1)
     same = (label[:, None] == label[None, :]) & ~eye
-    first = same.to(sim.dtype).argmax(1)  # the first True per row; 0 when there is none
+    first = torch.where(same.any(1), same.to(sim.dtype).argmax(1), (~eye).to(sim.dtype).argmax(1))
     pos = sim[torch.arange(B, device=sim.device), first]
-    neg = sim.masked_fill(eye, 0.0).sum(1)
-    return -torch.log(pos / (neg + 1e-6) + 1e-6)
+    return -torch.log(pos / (sim.sum(1) + 1e-6) + 1e-6)
 
 
 def explore(mu: torch.Tensor, std: float, gen: torch.Generator, clip: float | None = None) -> torch.Tensor:
@@ -772,9 +775,10 @@ def main(args: Args) -> dict:
 
         # update
         if step >= args.num_seed_frames and step % args.update_every_steps == 0 and rb.num_valid() > 0:
-            b = to_torch(rb.sample(args.batch_size, rng), device)
+            # as BeCL's update: contrastive_steps fresh batches, the reward and the DDPG step on the last one
             fresh = [to_torch(rb.sample(args.batch_size, rng), device) for _ in range(args.contrastive_steps)
                      ] if intrinsic else None
+            b = fresh[-1] if intrinsic else to_torch(rb.sample(args.batch_size, rng), device)
             m = agent.update(b, gen, intrinsic, fresh)
             for k, v in m.items():
                 sums[k] = sums[k] + v if k in sums else v.clone()
@@ -786,6 +790,13 @@ def main(args: Args) -> dict:
                 sums = {}
                 sps = int((step - start_step) / (time.time() - start_time))
                 writer.add_scalar("charts/SPS", sps, step)
+
+        # evaluation and snapshots before a checkpoint of the same step, so that a resumed run never skips them
+        if not args.is_maze and step % args.eval_every_frames == 0:
+            log_eval(step)
+        pretraining_urlb = not args.is_maze and args.mode == "pretrain"
+        if pretraining_urlb and step in args.snapshot_frames and step < args.num_train_frames:
+            save_snapshot(step)
 
         # episode end: the final observation closes the episode in the buffer
         if term or trunc:
@@ -799,12 +810,6 @@ def main(args: Args) -> dict:
             obs, _ = env.reset()
             skill = sample_skill(args, rng) if args.mode == "pretrain" else skill
             ep_return, ep_len, first = 0.0, 0, True
-
-        if not args.is_maze and step % args.eval_every_frames == 0:
-            log_eval(step)
-        pretraining_urlb = not args.is_maze and args.mode == "pretrain"
-        if pretraining_urlb and step in args.snapshot_frames and step < args.num_train_frames:
-            save_snapshot(step)
     bar.close()
     check_finite(sums, step)
 
@@ -821,6 +826,9 @@ def main(args: Args) -> dict:
               f"{result['trajectory_accuracy']:.3f} (chance {result['chance']:.3f}); picture: {run_dir / 'skills.png'}")
     elif step % args.eval_every_frames != 0:
         log_eval(step)
+    env.close()
+    if eval_env is not None:
+        eval_env.close()  # writes the video of the last evaluation episode
     writer.close()
     atomic_write_json(done_path, result)
     if ckpt_path.exists():
@@ -848,5 +856,12 @@ if __name__ == "__main__":
     cli_args = tyro.cli(Args)
     try:
         main(cli_args)
-    except (ValueError, FileNotFoundError, FileExistsError, FloatingPointError) as e:
+    except (ValueError, OSError, FloatingPointError) as e:  # bad input, missing files or libraries, divergence
         sys.exit(f"error: {e}")
+    except (MemoryError, RuntimeError) as e:  # an allocation that cannot succeed, e.g. a huge --hidden-dim
+        text = str(e)
+        if not isinstance(e, MemoryError) and "allocate" not in text and "out of memory" not in text:
+            raise
+        asked = re.search(r"allocate (\d+) bytes", text)
+        detail = f"{int(asked.group(1)) / 2**30:,.1f} GiB requested" if asked else text.splitlines()[0] if text else ""
+        sys.exit(f"error: out of memory ({detail}); lower --hidden-dim, --batch-size or --buffer-size")

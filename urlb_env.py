@@ -25,7 +25,9 @@ if "MUJOCO_GL" not in os.environ:
         os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+import OpenGL.error  # noqa: E402  (PyOpenGL, dm_control's rendering dependency)
 from dm_control import composer, suite  # noqa: E402
 from dm_control.entities import props  # noqa: E402
 from dm_control.manipulation import reach  # noqa: E402
@@ -69,6 +71,14 @@ JACO_TARGETS = {"top_left": (-0.09, 0.09), "top_right": (0.09, 0.09), "bottom_le
 """(x, y) of the Duplo brick for each jaco reach task; z = 0.001, random z-rotation."""
 JACO_TIME_LIMIT = 10.0
 """seconds per jaco episode (250 control steps of 0.04 s)."""
+
+
+class RenderingUnavailable(OSError):
+    """Offscreen rendering (videos, skill pictures) needs an OpenGL backend, EGL or OSMesa, and none works here."""
+
+
+RENDERING_HINT = ("videos and pictures need offscreen OpenGL: EGL (Debian: apt-get install libegl1) or OSMesa "
+                  "(apt-get install libosmesa6), chosen with MUJOCO_GL=egl or MUJOCO_GL=osmesa")
 
 
 def canonical(name: str) -> str:
@@ -207,6 +217,8 @@ class URLBEnv(gym.Env):
         self.video_dir = Path(video_dir) if video_dir is not None else None
         self._frames: list[np.ndarray] = []
         self._episode = 0
+        if capture_video:
+            self.render()  # no OpenGL: fail now, not at the first evaluation
 
     @property
     def physics(self):
@@ -245,8 +257,14 @@ class URLBEnv(gym.Env):
         return self._flat(ts.observation), reward, False, bool(ts.last()), {"discount": ts.discount}
 
     def render(self):
+        """(render_size, render_size, 3) uint8 frame; RenderingUnavailable where no OpenGL backend works."""
         camera = 0 if self.domain != "quadruped" else 2  # quadruped: the egocentric tracking camera
-        return self.physics.render(height=self.render_size, width=self.render_size, camera_id=camera)
+        try:
+            return self.physics.render(height=self.render_size, width=self.render_size, camera_id=camera)
+        except (ImportError, RuntimeError, mujoco.FatalError, OpenGL.error.Error) as e:  # how a missing GL shows
+            why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise RenderingUnavailable(f"offscreen rendering failed with MUJOCO_GL="
+                                       f"{os.environ.get('MUJOCO_GL', '(unset)')} ({why}); {RENDERING_HINT}") from e
 
     def _record(self) -> None:
         if self.capture_video:

@@ -2,7 +2,6 @@
 finetuning from the snapshot, every error path, resume equality, NaN handling, and learning."""
 
 import dataclasses
-import importlib
 import json
 import math
 import time
@@ -10,35 +9,9 @@ import time
 import numpy as np
 import pytest
 import torch
+from conftest import SCRIPTS, load, run
 
 import maze_env
-
-SCRIPTS = ["husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg"]
-TINY = {"batch_size": 32, "hidden_dim": 32, "num_seed_frames": 200, "progress": False, "threads": 1}
-
-
-def load(script):
-    return importlib.import_module(script)
-
-
-def run(script, run_dir, **kw):
-    """main() of a script with the tiny settings; flags a script does not have (APT has no skill sweep) are
-    dropped."""
-    mod = load(script)
-    flags = {f.name for f in dataclasses.fields(mod.Args) if f.init}
-    return mod.main(mod.Args(run_dir=str(run_dir), **{k: v for k, v in {**TINY, **kw}.items() if k in flags}))
-
-
-@pytest.fixture(scope="module")
-def walker_snapshots(tmp_path_factory):
-    """A tiny walker pretraining run per script (shared by the finetuning and error tests)."""
-    out = {}
-    for script in SCRIPTS:
-        d = tmp_path_factory.mktemp(f"{script}_walker")
-        run(script, d, env_id="walker", num_train_frames=1000, eval_every_frames=1000, num_eval_episodes=1,
-            buffer_size=5000)
-        out[script] = d / "snapshot_1000.pt"
-    return out
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
@@ -275,35 +248,50 @@ def test_apt_icm_loss_and_entropy_reward_against_brute_force():
         inv = np.mean([float(((b["action"][i] - action_hat[i]) ** 2).sum().sqrt()) for i in range(20)])
         assert float(apt_ddpg.icm_loss(rep, next_rep_hat, b["action"], action_hat)) == pytest.approx(fwd + inv, 1e-6)
         r, _ = agent.intrinsic_reward(b)
-        ref = []
+        first = agent.icm.trunk(b["obs"])  # URLB's get_rep(obs, action): the trunk of obs, not of next_obs
+        ref, ref_next = [], []
         for i in range(20):  # k = 12 nearest (self included), no normalisation, no clip
-            d = sorted(float(((rep[i] - rep[j]) ** 2).sum().sqrt()) for j in range(20))[:12]
+            d = sorted(float(((first[i] - first[j]) ** 2).sum().sqrt()) for j in range(20))[:12]
             ref.append(np.log1p(np.mean(d)))
+            d = sorted(float(((rep[i] - rep[j]) ** 2).sum().sqrt()) for j in range(20))[:12]
+            ref_next.append(np.log1p(np.mean(d)))
     np.testing.assert_allclose(r.squeeze(1).numpy(), ref, atol=1e-5)
+    assert np.abs(r.squeeze(1).numpy() - ref_next).max() > 1e-3  # the two inputs are told apart
     assert args.knn_k == 12 and not args.knn_rms and args.skill_dim == 0
+
+
+def becl_loss_ref(feats, labels, temperature=0.5):
+    """BeCL's compute_info_nce_loss, one row at a time: logits of the other samples, shifted by their maximum;
+    the positive is the first other sample of the same skill, or else the first other sample."""
+    out = []
+    for i in range(len(labels)):
+        others = [j for j in range(len(labels)) if j != i]
+        logits = [float(feats[i] @ feats[j]) / temperature for j in others]
+        sim = [math.exp(v - max(logits)) for v in logits]
+        same = [k for k, j in enumerate(others) if labels[j] == labels[i]]
+        pos = sim[same[0]] if same else sim[0]
+        out.append(-math.log(pos / (sum(sim) + 1e-6) + 1e-6))
+    return out
 
 
 def test_becl_loss_and_reward_against_brute_force():
     import becl_ddpg
 
     g = torch.Generator().manual_seed(5)
-    feats = torch.nn.functional.normalize(torch.randn(7, 3, generator=g, dtype=torch.float64), dim=1)
-    labels = [0, 1, 0, 2, 1, 0, 3]  # skills 2 and 3 have no other sample: their positive is sample 0
-    skill = torch.eye(4, dtype=torch.float64)[labels]
-    got = becl_ddpg.becl_loss(feats, skill, 0.5)
-    for i in range(7):
-        sim = [math.exp(float(feats[i] @ feats[j]) / 0.5) for j in range(7)]
-        others = [j for j in range(7) if j != i and labels[j] == labels[i]]
-        pos = sim[others[0]] if others else sim[0]
-        neg = sum(sim[j] for j in range(7) if j != i)
-        assert float(got[i]) == pytest.approx(-math.log(pos / (neg + 1e-6) + 1e-6), abs=1e-10)
+    feats = torch.nn.functional.normalize(torch.randn(8, 3, generator=g, dtype=torch.float64), dim=1)
+    labels = [4, 1, 0, 2, 1, 0, 0, 3]  # skills 4, 2 and 3 have no other sample (row 0's positive is sample 1)
+    got = becl_ddpg.becl_loss(feats, torch.eye(5, dtype=torch.float64)[labels], 0.5)
+    np.testing.assert_allclose(got.numpy(), becl_loss_ref(feats, labels), rtol=1e-12)
     args, _ = becl_ddpg.resolve(becl_ddpg.Args(hidden_dim=16, batch_size=16))
     agent = becl_ddpg.Agent(args, 2, 2, torch.device("cpu"))
-    b = {"next_obs": torch.randn(16, 2, generator=g), "skill": torch.eye(10)[torch.randint(0, 10, (16,), generator=g)]}
+    labels = torch.randint(0, 10, (16,), generator=g)
+    b = {"next_obs": torch.randn(16, 2, generator=g), "skill": torch.eye(10)[labels]}
     r, _ = agent.intrinsic_reward(b)
-    with torch.no_grad():
-        ref = torch.exp(-becl_ddpg.becl_loss(agent.becl(b["next_obs"]), b["skill"], 0.5))
-    torch.testing.assert_close(r.squeeze(1), ref)
+    with torch.no_grad():  # the reward of the network's features: exp(-loss_i), loss from the loop above
+        h = agent.becl.embed(b["next_obs"])
+        feats = torch.nn.functional.normalize(agent.becl.project(h), dim=1).double()
+    np.testing.assert_allclose(r.squeeze(1).numpy(), np.exp(-np.array(becl_loss_ref(feats, labels.tolist()))),
+                               rtol=1e-4)
     assert ((r > 0) & (r <= 1 + 1e-6)).all() and args.skill_dim == 10 and args.sweep_steps_per_skill == 400
 
 

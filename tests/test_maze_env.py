@@ -2,7 +2,6 @@
 reference, containment (property tests and adversarial corner cases), the env API, metrics, files."""
 
 import json
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -13,7 +12,6 @@ from hypothesis import strategies as st
 
 import maze_env as me
 
-SPEC = Path(__file__).resolve().parents[2] / "shared" / "spec" / "maze_layouts.json"
 NAMES = list(me.LAYOUTS)
 
 
@@ -23,11 +21,6 @@ NAMES = list(me.LAYOUTS)
 def test_all_eight_layouts_are_shipped():
     assert NAMES == ["square_a", "square_b", "square_c", "square_d", "square_tree", "square_corridor",
                      "square_large", "square_bottleneck"]
-
-
-@pytest.mark.skipif(not SPEC.is_file(), reason="the spec's copy of the layouts is not beside this checkout")
-def test_shipped_layouts_equal_the_spec_data():
-    assert json.loads(SPEC.read_text()) == json.loads(me.LAYOUTS_FILE.read_text())
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -467,8 +467,12 @@ def test_paper_reference_table():
 def test_sweep_grid_dependencies_and_skipping(tmp_path):
     a = sweep.Args(runs_dir=str(tmp_path), seeds=(0, 1), domains=("walker", "jaco"), dry_run=True)
     jobs = sweep.build_jobs(a)
-    assert len(jobs) == 4 * 2 * (2 + 8)
+    assert len(jobs) == 4 * 2 * (2 + 8) + 2 * 8  # 4 methods pretrain and finetune; the control finetunes only
     by_name = {j.name: j for j in jobs}
+    control = by_name["finetune/walker_flip/ddpg/seed1"]
+    assert control.depends_on is None and control.snapshot is None and "--from-scratch" in control.command
+    assert "--snapshot-path" not in control.command and control.run_dir == tmp_path / "finetune/walker_flip/ddpg/seed1"
+    assert not any(j.name.startswith("pretrain/") and "/ddpg/" in j.name for j in jobs)
     ft = by_name["finetune/jaco_reach_top_left/becl_ddpg/seed1"]
     assert ft.depends_on == "pretrain/jaco/becl_ddpg/seed1"
     snap = ft.command[ft.command.index("--snapshot-path") + 1]
@@ -519,6 +523,26 @@ def test_tiny_sweep_through_submitit_then_report(tmp_path):
     assert set(sweep.main(a).values()) == {"complete"}
     aggs = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=100))
     assert list(aggs) == ["cic_ddpg"]
+
+
+@pytest.mark.slow
+def test_local_launcher_runs_the_control_and_reports_a_failed_run(tmp_path):
+    """Two control runs through submitit's local executor, one of them with an unreadable checkpoint: the good
+    one finishes, the bad one is reported failed with its reason in its log, and the report aggregates ddpg."""
+    tiny = ("--hidden-dim 16 --batch-size 32 --num-seed-frames 100 --eval-every-frames 100000 "
+            "--num-eval-episodes 1 --buffer-size 2000")
+    a = sweep.Args(scripts=("ddpg",), domains=("walker",), tasks=("walker_stand", "walker_run"), seeds=(0,),
+                   finetune_frames=300, script_args=tiny, runs_dir=str(tmp_path / "runs"), launcher="local",
+                   workers=2, threads=1, checkpoint_every=0)
+    bad = sweep.finetune_dir(a, "ddpg", "walker_run", 0)
+    bad.mkdir(parents=True)
+    (bad / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    status = sweep.main(a)
+    assert status == {"finetune/walker_stand/ddpg/seed0": "done", "finetune/walker_run/ddpg/seed0": "failed"}
+    assert "unreadable" in bad.with_suffix(".log").read_text()
+    assert (bad / "checkpoint.pt").read_bytes() == b"not a checkpoint"  # the user's file is left as it was
+    aggs = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=100))
+    assert list(aggs) == ["ddpg"]
 
 
 def test_sweep_failed_pretraining_blocks_its_finetuning(tmp_path):

@@ -136,11 +136,11 @@ def test_errors():
 
 
 def test_video_frames(tmp_path):
-    env = urlb_env.make_env("walker_stand", seed=0, capture_video=True, video_dir=tmp_path)
     try:
-        env.reset(seed=0)
-    except Exception as e:  # no OpenGL backend on this machine
-        pytest.skip(f"offscreen rendering unavailable: {e}")
+        env = urlb_env.make_env("walker_stand", seed=0, capture_video=True, video_dir=tmp_path)
+    except urlb_env.RenderingUnavailable as e:  # no OpenGL backend on this machine; any other error fails
+        pytest.skip(str(e))
+    env.reset(seed=0)
     for _ in range(5):
         env.step(np.zeros(6))
     frame = env.render()

@@ -1,0 +1,289 @@
+"""Finetuning on URLB against its definition: the skill sweep picks the best candidate, a snapshot is loaded
+part by part, the from-scratch control, resume on URLB bit for bit, BeCL's batches, videos, and the one-line
+errors of a run that cannot start."""
+
+import copy
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import SCRIPTS, load, run
+
+import urlb_env
+
+ROOT = Path(__file__).resolve().parents[1]
+FT = {"env_id": "walker_stand", "mode": "finetune", "num_eval_episodes": 1, "buffer_size": 8000}
+
+
+def record_act(monkeypatch, mod):
+    """Patch Agent.act to log (explore, skill) of every call; returns the log."""
+    log = []
+    real = mod.Agent.act
+
+    def act(self, obs, skill, gen, explore_):
+        log.append((explore_, np.array(skill)))
+        return real(self, obs, skill, gen, explore_)
+
+    monkeypatch.setattr(mod.Agent, "act", act)
+    return log
+
+
+@pytest.mark.parametrize("script", ["husd_ddpg", "cic_ddpg", "becl_ddpg"])
+def test_skill_sweep_keeps_the_candidate_with_the_best_reward(script, walker_snapshots, tmp_path, monkeypatch):
+    """Rewards that depend on the acting skill only: the sweep must fix the skill whose steps scored best."""
+    mod = load(script)
+    log = record_act(monkeypatch, mod)
+    real_step = urlb_env.URLBEnv.step
+
+    def step(self, action):
+        obs, _, term, trunc, info = real_step(self, action)
+        z = log[-1][1]
+        # continuous skills c * ones: best c = 0.6 of linspace(0, 1, 6); one-hot: best index 5
+        reward = -abs(float(z.mean()) - 0.62) if script != "becl_ddpg" else float(z.argmax() == 5) + 0.1 * z.argmax()
+        return obs, reward, term, trunc, info
+
+    monkeypatch.setattr(urlb_env.URLBEnv, "step", step)
+    skills = 16 if script == "becl_ddpg" else 6
+    run(script, tmp_path, snapshot_path=str(walker_snapshots[script]), num_train_frames=skills * 40 + 200,
+        num_sweep_skills=6, sweep_steps_per_skill=40, eval_every_frames=10**6, **FT)
+    training = [z for explore_, z in log if explore_]
+    swept = np.array(training[: skills * 40])
+    after = np.array(training[skills * 40:])
+    # the paper's candidates c * ones for c in linspace(0, 1, 6) (64-dim skills); BeCL's 16 one-hot skills
+    candidates = np.eye(16) if script == "becl_ddpg" else np.linspace(0, 1, 6)[:, None] * np.ones(64)
+    np.testing.assert_allclose(swept, np.repeat(candidates, 40, axis=0), atol=1e-7)  # each candidate for its 40 steps
+    best = 3 if script != "becl_ddpg" else 5
+    assert len(after) == 200 and np.allclose(after, candidates[best], atol=1e-7)
+    assert all(np.allclose(z, candidates[best], atol=1e-7) for explore_, z in log if not explore_)  # evaluation too
+
+
+@pytest.mark.parametrize("script", ["apt_ddpg", "husd_ddpg"])
+def test_no_sweep_acts_randomly_for_the_seed_frames(script, walker_snapshots, tmp_path, monkeypatch):
+    """APT (no skills) and the from-scratch control: uniformly random actions for num_seed_frames, the
+    policy afterwards, and no update before then."""
+    mod = load(script)
+    log = record_act(monkeypatch, mod)
+    updates = []
+    real_update = mod.Agent.update
+    steps = {"n": 0}
+    real_step = urlb_env.URLBEnv.step
+
+    def step(self, action):
+        steps["n"] += 1
+        return real_step(self, action)
+
+    def update(self, *a, **k):
+        updates.append(steps["n"])
+        return real_update(self, *a, **k)
+
+    monkeypatch.setattr(urlb_env.URLBEnv, "step", step)
+    monkeypatch.setattr(mod.Agent, "update", update)
+    start = {"snapshot_path": str(walker_snapshots[script])} if script == "apt_ddpg" else {"from_scratch": True}
+    run(script, tmp_path, num_train_frames=500, num_seed_frames=300, eval_every_frames=10**6, **start, **FT)
+    assert sum(1 for explore_, _ in log if explore_) == 200  # the policy acts only after the 300 random steps
+    assert min(updates) == 300 and len(updates) == 101  # steps 300, 302, ..., 500 (every second step)
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_loading_a_snapshot_keeps_actor_and_critic_trunk_and_resets_the_heads(script, walker_snapshots, tmp_path,
+                                                                              monkeypatch):
+    mod = load(script)
+    seen = {}
+    real = mod.Agent.update
+
+    def update(self, *a, **k):
+        if not seen:
+            seen.update({n: copy.deepcopy(getattr(self, n).state_dict()) for n in ("actor", "critic", "critic_target")})
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(mod.Agent, "update", update)
+    snap = torch.load(walker_snapshots[script], weights_only=False)
+    run(script, tmp_path, snapshot_path=str(walker_snapshots[script]), num_train_frames=400, num_sweep_skills=2,
+        sweep_steps_per_skill=50, eval_every_frames=10**6, **FT)
+    assert all(torch.equal(seen["actor"][k], v) for k, v in snap["actor"].items())
+    for k, v in snap["critic"].items():
+        if k.startswith("trunk."):
+            assert torch.equal(seen["critic"][k], v), k
+        else:  # a fresh Q head: freshly initialised, not the snapshot's
+            assert not torch.equal(seen["critic"][k], v) or k.endswith("bias"), k
+    assert all(torch.equal(seen["critic_target"][k], v) for k, v in seen["critic"].items())  # target = critic
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_snapshot_of_other_dimensions_is_refused(script, walker_snapshots, tmp_path):
+    snap = torch.load(walker_snapshots[script], weights_only=False)
+    path = tmp_path / "other_dims.pt"
+    torch.save({**snap, "obs_dim": snap["obs_dim"] + 1}, path)
+    with pytest.raises(ValueError, match="snapshot dims .* do not match walker_stand"):
+        run(script, tmp_path / "ft", snapshot_path=str(path), **FT)
+    with pytest.raises(ValueError, match="--hidden-dim=64 disagrees with the snapshot's 32"):
+        run(script, tmp_path / "ft2", snapshot_path=str(walker_snapshots[script]), **{**FT, "hidden_dim": 64})
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"from_scratch": True}, "--from-scratch is the finetuning control"),
+    ({"from_scratch": True, "snapshot_path": "x.pt", **FT}, "without --snapshot-path"),
+    ({"mode": "finetune", "env_id": "walker_run"}, "--snapshot-path PATH .* or --from-scratch"),
+])
+def test_control_flag_errors(kw, match, tmp_path):
+    with pytest.raises(ValueError, match=match):
+        run("cic_ddpg", tmp_path, **kw)
+
+
+def test_from_scratch_control_is_the_same_run_from_every_script(tmp_path):
+    """The control is URLB's ddpg row: no snapshot, no skill, exp_name ddpg; every script runs it identically."""
+    csvs = set()
+    for script in SCRIPTS:
+        run(script, tmp_path / script, from_scratch=True, num_train_frames=600, eval_every_frames=300,
+            **{**FT, "num_seed_frames": 300})
+        cfg = (tmp_path / script / "config.json").read_text()
+        assert '"exp_name": "ddpg"' in cfg and '"skill_dim": 0' in cfg
+        csvs.add((tmp_path / script / "eval.csv").read_text())
+    assert len(csvs) == 1 and len(csvs.pop().splitlines()) == 3  # header, frames 300 and 600
+
+
+def crash_after(monkeypatch, calls: int):
+    """Make the calls-th URLBEnv.step (training and evaluation steps together) raise KeyboardInterrupt."""
+    real = urlb_env.URLBEnv.step
+    n = {"k": 0}
+
+    def step(self, action):
+        n["k"] += 1
+        if n["k"] == calls:
+            raise KeyboardInterrupt("killed")
+        return real(self, action)
+
+    monkeypatch.setattr(urlb_env.URLBEnv, "step", step)
+    return real
+
+
+def final_weights(monkeypatch, mod):
+    """Patch Agent.update to remember the agent; returns a function giving copies of its networks' weights."""
+    holder = {}
+    real = mod.Agent.update
+
+    def update(self, *a, **k):
+        holder["agent"] = self
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(mod.Agent, "update", update)
+    return lambda: {n: copy.deepcopy(getattr(holder["agent"], n).state_dict()) for n in ("actor", "critic",
+                                                                                         "critic_target")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_urlb_finetuning_resumes_bit_for_bit(script, walker_snapshots, tmp_path, monkeypatch):
+    """Killed mid-sweep (checkpoint at 1000, sweep until 1600) and killed after the sweep (checkpoint at 2000,
+    after the evaluation of that frame): both resume to the uninterrupted run's eval.csv and final weights."""
+    kw = {**FT, "snapshot_path": str(walker_snapshots[script]), "num_train_frames": 3000, "eval_every_frames": 1000,
+          "num_sweep_skills": 4, "sweep_steps_per_skill": 400 if script != "becl_ddpg" else 100}
+    mod = load(script)
+    weights_now = final_weights(monkeypatch, mod)
+    run(script, tmp_path / "full", checkpoint_every=1000, **kw)
+    full = weights_now()
+    # step calls: 1000 training + 1000 per evaluation (one episode at 1000, 2000, ...)
+    for name, calls, ckpt_step in (("mid_sweep", 2300, 1000), ("after_sweep", 4500, 2000)):
+        real = crash_after(monkeypatch, calls)
+        with pytest.raises(KeyboardInterrupt):
+            run(script, tmp_path / name, checkpoint_every=1000, **kw)
+        monkeypatch.setattr(urlb_env.URLBEnv, "step", real)
+        assert torch.load(tmp_path / name / "checkpoint.pt", weights_only=False)["step"] == ckpt_step
+        run(script, tmp_path / name, checkpoint_every=1000, resume=True, **kw)
+        assert (tmp_path / name / "eval.csv").read_text() == (tmp_path / "full" / "eval.csv").read_text()
+        resumed = weights_now()
+        for part, sd in full.items():
+            assert all(torch.equal(sd[k], resumed[part][k]) for k in sd), (name, part)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_urlb_pretraining_resumes_bit_for_bit(script, tmp_path, monkeypatch):
+    kw = {"env_id": "walker", "num_train_frames": 2000, "eval_every_frames": 1000, "num_eval_episodes": 1,
+          "buffer_size": 5000, "snapshot_frames": (1000,)}
+    run(script, tmp_path / "full", **kw)
+    real = crash_after(monkeypatch, 2500)  # after the checkpoint and evaluation at 1000
+    with pytest.raises(KeyboardInterrupt):
+        run(script, tmp_path / "split", checkpoint_every=1000, **kw)
+    monkeypatch.setattr(urlb_env.URLBEnv, "step", real)
+    run(script, tmp_path / "split", checkpoint_every=1000, resume=True, **kw)
+    assert (tmp_path / "split" / "eval.csv").read_text() == (tmp_path / "full" / "eval.csv").read_text()
+    for frame in (1000, 2000):
+        a, b = (torch.load(tmp_path / d / f"snapshot_{frame}.pt", weights_only=False) for d in ("full", "split"))
+        for part in ("actor", "critic"):
+            assert all(torch.equal(a[part][k], b[part][k]) for k in a[part]), (frame, part)
+
+
+def test_becl_contrastive_steps_use_three_fresh_batches_and_the_agent_the_third(tmp_path, monkeypatch):
+    mod = load("becl_ddpg")
+    seen = []
+    real = mod.Agent.update
+
+    def update(self, b, gen, intrinsic, fresh=None):
+        seen.append((b, fresh))
+        return real(self, b, gen, intrinsic, fresh)
+
+    samples = {"n": 0}
+    real_sample = mod.ReplayBuffer.sample
+
+    def sample(self, n, rng):
+        samples["n"] += 1
+        return real_sample(self, n, rng)
+
+    monkeypatch.setattr(mod.Agent, "update", update)
+    monkeypatch.setattr(mod.ReplayBuffer, "sample", sample)
+    run("becl_ddpg", tmp_path, env_id="square_a", num_train_frames=400, num_eval_trajectories=2)
+    assert len(seen) == 101 and samples["n"] == 3 * len(seen)  # three draws per update, no fourth
+    for b, fresh in seen:
+        assert len(fresh) == 3 and b is fresh[-1]
+        assert not torch.equal(fresh[0]["obs"], fresh[1]["obs"]) and not torch.equal(fresh[1]["obs"], fresh[2]["obs"])
+
+
+def rendering_works() -> bool:
+    try:
+        urlb_env.make_env("walker_stand", 0, capture_video=True, video_dir=None).close()
+        return True
+    except urlb_env.RenderingUnavailable:
+        return False
+
+
+def test_capture_video_run_writes_videos(tmp_path):
+    if not rendering_works():
+        pytest.skip("no offscreen OpenGL here (urlb_env.RenderingUnavailable)")
+    run("husd_ddpg", tmp_path, from_scratch=True, num_train_frames=200, eval_every_frames=10**6, capture_video=True,
+        **FT)
+    gifs = sorted((tmp_path / "videos").glob("walker_stand_episode*.gif"))
+    assert len(gifs) == 1 and gifs[0].stat().st_size > 10_000
+
+
+def test_missing_opengl_is_one_clear_error_before_training(monkeypatch):
+    import dm_control.mujoco
+
+    def no_gl(self, *a, **k):
+        raise ImportError("Cannot initialize a EGL device display")
+
+    monkeypatch.setattr(dm_control.mujoco.Physics, "render", no_gl)
+    with pytest.raises(urlb_env.RenderingUnavailable, match="EGL device display.*libegl1"):
+        urlb_env.make_env("walker_stand", 0, capture_video=True)
+    urlb_env.make_env("walker_stand", 0).close()  # without videos nothing renders
+
+    def other(self, *a, **k):
+        raise ValueError("camera_id 7 out of range")  # not a missing library: not disguised as one
+
+    monkeypatch.setattr(dm_control.mujoco.Physics, "render", other)
+    with pytest.raises(ValueError, match="camera_id"):
+        urlb_env.make_env("walker_stand", 0, capture_video=True)
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_impossible_allocation_is_a_one_line_error(script, tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / f"{script}.py"), "--hidden-dim", "99999999", "--run-dir",
+                          str(tmp_path / "r"), "--no-progress", "--num-train-frames", "10", "--threads", "1"],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert out.returncode == 1
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: out of memory (") and "--hidden-dim" in lines[0], lines
+    assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())  # nothing half-written
