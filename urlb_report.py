@@ -1,6 +1,7 @@
 """Aggregate URLB finetuning runs the way the paper does (rliable: IQM, mean, median, optimality gap).
 
     python urlb_report.py --runs runs/urlb --out results/urlb
+    python urlb_report.py --runs new/ old/ --labels new old --tasks walker_stand --out compare/   # two versions
 
 Reads every finetuning run under --runs (a folder with config.json, mode "finetune", and eval.csv);
 takes each run's final evaluation return (the row at the run's last frame), divides it by the expert
@@ -8,7 +9,10 @@ score of its task, and builds one (seeds x tasks) matrix per method (config's ex
 stratified bootstrap gives 95% intervals of IQM, mean, median and optimality gap (gamma = 1). Writes
 `OUT/aggregates.json` ({exp_name: {"IQM": [point, low, high], ...}}, normalised scores as fractions),
 `OUT/per_task.md` (Table 4 style: mean return +- standard error per task), `OUT/aggregates.png` (Fig. 1
-style) and `OUT/report.md`, and prints our aggregates beside the paper's.
+style), the learning curves `OUT/curves.png` and `OUT/curves.md` (normalised evaluation return against
+finetuning frames, mean +- standard error over seeds, one panel per task) and `OUT/report.md`, and prints
+our aggregates beside the paper's. With --labels, the methods of each --runs folder are named
+"exp_name (label)", so that runs of two versions of the code can be set side by side.
 
 A method must have the same seeds on every task: a missing run is an error that names it (or, with
 --allow-missing, the seeds it lacks are dropped for that method and the report says so). Runs whose
@@ -64,8 +68,12 @@ EVAL_COLUMNS = ("frame", "episode_reward", "normalized_score")
 
 @dataclass
 class Args:
-    runs: str = "runs/urlb"
-    """folder searched (recursively) for finetuning runs"""
+    runs: tuple[str, ...] = ("runs/urlb",)
+    """folders searched (recursively) for finetuning runs"""
+    labels: tuple[str, ...] = ()
+    """one label per --runs folder, or none: a labelled folder's methods are reported as "exp_name (label)" """
+    tasks: tuple[str, ...] = ()
+    """report only these tasks (default: every task with a finished run)"""
     out: str = "results/urlb"
     """where the tables, figure and aggregates.json go"""
     reps: int = 50_000
@@ -88,9 +96,11 @@ class RunResult:
     frames: int
     final_return: float
     path: Path
+    curve: dict[int, float]
+    """evaluation return by frame"""
 
 
-def read_run(run_dir: Path) -> RunResult | str:
+def read_run(run_dir: Path, label: str = "") -> RunResult | str:
     """One finetuning run's final return, or a string saying why it does not count (incomplete)."""
     cfg_path = run_dir / "config.json"
     try:
@@ -123,10 +133,12 @@ def read_run(run_dir: Path) -> RunResult | str:
         return f"{run_dir}: evaluated up to frame {reached} of {cfg['num_train_frames']} (unfinished)"
     if not math.isfinite(final_return):
         raise ValueError(f"{eval_path}: the final return is {final_return}")
-    return RunResult(cfg["exp_name"], task, int(cfg["seed"]), int(cfg["num_train_frames"]), final_return, run_dir)
+    method = f"{cfg['exp_name']} ({label})" if label else cfg["exp_name"]
+    curve = {int(r["frame"]): float(r["episode_reward"]) for r in rows}
+    return RunResult(method, task, int(cfg["seed"]), int(cfg["num_train_frames"]), final_return, run_dir, curve)
 
 
-def collect(root: Path) -> tuple[list[RunResult], list[str]]:
+def collect(root: Path, label: str = "") -> tuple[list[RunResult], list[str]]:
     """Every finished finetuning run under root, and a note for each unfinished one."""
     if not root.is_dir():
         raise FileNotFoundError(f"--runs {root} is not a folder")
@@ -138,7 +150,7 @@ def collect(root: Path) -> tuple[list[RunResult], list[str]]:
             raise ValueError(f"{cfg_path} is not valid JSON: {e}") from e
         if mode != "finetune":
             continue
-        r = read_run(cfg_path.parent)
+        r = read_run(cfg_path.parent, label)
         (unfinished if isinstance(r, str) else results).append(r)
     return results, unfinished
 
@@ -251,18 +263,110 @@ def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> Non
     plt.close(fig)
 
 
+def learning_curves(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str], expert_table: str
+                    ) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray, int]]:
+    """{(method, task): (frames, mean, standard error, seeds)} of the normalised evaluation return, over the
+    frames that every kept seed evaluated."""
+    out = {}
+    for m in sorted(kept):
+        for t in tasks:
+            runs = [r for r in results if r.method == m and r.task == t and r.seed in kept[m]]
+            frames = sorted(set.intersection(*(set(r.curve) for r in runs)))
+            v = np.array([[r.curve[f] for f in frames] for r in runs]) / urlb_env.expert_score(t, expert_table)
+            se = v.std(0, ddof=1) / math.sqrt(len(runs)) if len(runs) > 1 else np.full(len(frames), np.nan)
+            out[(m, t)] = (np.array(frames), v.mean(0), se, len(runs))
+    return out
+
+
+def curves_table(curves: dict, tasks: list[str]) -> list[str]:
+    methods = sorted({m for m, _ in curves})
+    lines = []
+    for t in tasks:
+        frames = sorted({int(f) for m in methods for f in curves[(m, t)][0]})
+        lines += [f"### {t}", "", "| frame | " + " | ".join(methods) + " |", "|" + "---|" * (len(methods) + 1)]
+        for f in frames:
+            cells = []
+            for m in methods:
+                fr, mean, se, _ = curves[(m, t)]
+                i = np.flatnonzero(fr == f)
+                cells.append("" if not len(i) else f"{mean[i[0]]:.3f}" + ("" if np.isnan(se[i[0]]) else
+                                                                          f" ± {se[i[0]]:.3f}"))
+            lines.append(f"| {f:,} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_table: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = sorted({m for m, _ in curves})
+    cols = min(4, len(tasks))
+    rows = math.ceil(len(tasks) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows + 0.9), squeeze=False)
+    for k, t in enumerate(tasks):
+        ax = axes[k // cols][k % cols]
+        for i, m in enumerate(methods):
+            frames, mean, se, n = curves[(m, t)]
+            line, = ax.plot(frames / 1000, mean, marker="o", ms=3, color=f"C{i}", label=f"{m} ({n} seeds)")
+            if n > 1:
+                ax.fill_between(frames / 1000, mean - se, mean + se, color=line.get_color(), alpha=0.2)
+        ax.set_title(t, fontsize=10)
+        ax.set_xlabel("finetuning frames (thousands)")
+        ax.set_ylabel("normalised return")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    for k in range(len(tasks), rows * cols):
+        axes[k // cols][k % cols].axis("off")
+    handles, names = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=min(len(methods), 3), fontsize=8, frameon=False)
+    caption = (f"Evaluation return / expert score ({expert_table} table) against finetuning frames; line: mean over "
+               "seeds, band: ± standard error; colour: method.")
+    fig.suptitle("\n".join(filter(None, [label, caption])), fontsize=8)
+    fig.tight_layout(rect=(0, 0.12 if len(methods) <= 3 else 0.18, 1, 0.93))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def command(a: Args) -> str:
+    parts = ["python urlb_report.py --runs", *roots(a)]
+    if a.labels:
+        parts += ["--labels", *(f'"{x}"' if " " in x else x for x in a.labels)]
+    if a.tasks:
+        parts += ["--tasks", *a.tasks]
+    return " ".join([*parts, "--out", a.out])
+
+
+def roots(a: Args) -> tuple[str, ...]:
+    return (a.runs,) if isinstance(a.runs, str) else tuple(a.runs)
+
+
 def main(a: Args) -> dict:
     if a.reps < 1:
         raise ValueError(f"--reps must be >= 1, got {a.reps}")
-    results, unfinished = collect(Path(a.runs))
+    if a.labels and len(a.labels) != len(roots(a)):
+        raise ValueError(f"--labels needs one label per --runs folder ({len(roots(a))}), got {len(a.labels)}")
+    bad = [t for t in a.tasks if t not in urlb_env.TASKS]
+    if bad:
+        raise ValueError(f"unknown task(s) {bad}; allowed: {', '.join(urlb_env.TASKS)}")
+    results, unfinished = [], []
+    for root, label in zip(roots(a), a.labels or [""] * len(roots(a)), strict=True):
+        r, u = collect(Path(root), label)
+        results += r
+        unfinished += u
+    if a.tasks:
+        results = [r for r in results if r.task in a.tasks]
     matrices, kept, tasks, notes = build_matrices(results, a.expert_table, a.allow_missing)
     aggs = aggregates(matrices, a.reps, a.seed)
+    curves = learning_curves(results, kept, tasks, a.expert_table)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "aggregates.json").write_text(json.dumps(aggs, indent=2) + "\n")
     budget = results[0].frames
     lines = ["# URLB finetuning: aggregates", ""] + ([f"**{a.label}**", ""] if a.label else []) + [
-        f"Generated by `python urlb_report.py --runs {a.runs} --out {a.out}`: {len(results)} finished runs, "
+        f"Generated by `{command(a)}`: {len(results)} finished runs, "
         f"{budget:,} finetuning frames each, final evaluation return / expert score ({a.expert_table} table), "
         f"{len(tasks)} task(s): {', '.join(tasks)}. 95% stratified-bootstrap intervals, {a.reps:,} "
         f"replications. The paper's numbers (2M pretraining, 100k finetuning, 12 seeds, 12 tasks) are beside "
@@ -278,7 +382,12 @@ def main(a: Args) -> dict:
         lines += ["## Left out", "", *[f"- {n}" for n in notes], *[f"- {u}" for u in unfinished], ""]
     (out / "report.md").write_text("\n".join(lines))
     (out / "per_task.md").write_text("\n".join(per_task_table(results, kept, tasks)) + "\n")
+    (out / "curves.md").write_text("\n".join([
+        "# Learning curves", "", f"Generated by `{command(a)}`: normalised evaluation return (return / expert "
+        f"score, {a.expert_table} table) at each evaluation frame, mean ± standard error over seeds.", "",
+        *curves_table(curves, tasks)]))
     plot(aggs, out / "aggregates.png", a.label)
+    plot_curves(curves, tasks, out / "curves.png", a.label, a.expert_table)
     print("\n".join(lines))
     return aggs
 

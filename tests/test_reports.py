@@ -410,6 +410,42 @@ def test_urlb_aggregates_match_direct_formulas(tmp_path):
     assert again == aggs  # seeded bootstrap
 
 
+def test_urlb_learning_curves_labels_and_task_filter(tmp_path):
+    """Curves: mean and standard error over seeds of return / expert at each frame; --labels keeps two
+    versions of one method apart; --tasks restricts the report."""
+    rng = np.random.default_rng(1)
+    rets = {}
+    for version in ("new", "old"):
+        for task in ("walker_stand", "walker_run"):
+            for s in range(3):
+                d = tmp_path / version / task / "ddpg" / f"seed{s}"
+                d.mkdir(parents=True)
+                (d / "config.json").write_text(json.dumps({"exp_name": "ddpg", "env_id": task, "seed": s,
+                                                           "mode": "finetune", "num_train_frames": 20}))
+                r = rng.uniform(0, 900, 2)
+                rets[(version, task, s)] = r
+                (d / "eval.csv").write_text(f"frame,episode_reward,normalized_score\n10,{r[0]},0\n20,{r[1]},0\n")
+    with pytest.raises(ValueError, match="one label per --runs folder"):
+        urlb_report.main(urlb_report.Args(runs=(str(tmp_path / "new"),), labels=("a", "b"), out=str(tmp_path / "o")))
+    with pytest.raises(ValueError, match="unknown task"):
+        urlb_report.main(urlb_report.Args(runs=(str(tmp_path / "new"),), tasks=("walker_jog",), out=str(tmp_path)))
+    aggs = urlb_report.main(urlb_report.Args(runs=(str(tmp_path / "new"), str(tmp_path / "old")), labels=("a", "b c"),
+                                             tasks=("walker_stand",), out=str(tmp_path / "o"), reps=50))
+    assert set(aggs) == {"ddpg (a)", "ddpg (b c)"}
+    results, _ = urlb_report.collect(tmp_path / "old", "b c")
+    curves = urlb_report.learning_curves(results, {"ddpg (b c)": [0, 1, 2]}, ["walker_stand"], "husd")
+    frames, mean, se, n = curves[("ddpg (b c)", "walker_stand")]
+    x = np.array([rets[("old", "walker_stand", s)] for s in range(3)]) / 984
+    assert list(frames) == [10, 20] and n == 3
+    np.testing.assert_allclose(mean, x.mean(0))
+    np.testing.assert_allclose(se, x.std(0, ddof=1) / np.sqrt(3))
+    table = (tmp_path / "o" / "curves.md").read_text()
+    row = next(line for line in table.splitlines() if line.startswith("| 20 | "))
+    assert row.endswith(f" | {x.mean(0)[1]:.3f} ± {se[1]:.3f} |")  # the columns: ddpg (a), then ddpg (b c)
+    assert "walker_run" not in table and '--labels a "b c" --tasks walker_stand' in table
+    assert (tmp_path / "o" / "curves.png").stat().st_size > 10_000
+
+
 def test_urlb_missing_runs_are_named_or_dropped(tmp_path):
     grid(tmp_path / "runs")
     missing = tmp_path / "runs" / "walker_run" / "cic_ddpg" / "seed2"
