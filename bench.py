@@ -219,7 +219,7 @@ def bench_urlb(steps: int = 2000, rounds: int = 3) -> None:
 # ---------------------------------------------------------------------------------------------
 # agents: one update of each algorithm, its parts, and whole training loops
 # ---------------------------------------------------------------------------------------------
-AGENT_SCRIPTS = ("cic_ddpg", "husd_ddpg", "apt_ddpg", "becl_ddpg")
+AGENT_SCRIPTS = ("cic_ddpg", "husd_ddpg", "apt_ddpg", "becl_ddpg", "moss_ddpg")
 
 
 def _agent_and_batch(mod, env_id: str, obs_dim: int, act_dim: int):

@@ -47,8 +47,9 @@ import mmd
 ROOT = Path(__file__).resolve().parent
 RUNS = ROOT / "runs" / "maze"
 OUT = ROOT / "results" / "maze"
-SCRIPTS = {"husd": "husd_ddpg.py", "cic": "cic_ddpg.py", "becl": "becl_ddpg.py", "apt": "apt_ddpg.py"}
-NAMES = {"husd": "HUSD", "cic": "CIC", "becl": "BeCL", "apt": "APT"}  # as the papers write them
+SCRIPTS = {"husd": "husd_ddpg.py", "cic": "cic_ddpg.py", "moss": "moss_ddpg.py", "becl": "becl_ddpg.py",
+           "apt": "apt_ddpg.py"}
+NAMES = {"husd": "HUSD", "cic": "CIC", "moss": "MOSS", "becl": "BeCL", "apt": "APT"}  # as the papers write them
 MAZES = ("square_a", "square_tree")
 LAMBDAS = (0, 10, 100, 1000, 10000, 100000)
 DEFAULT_LAMBDA = 15  # husd_ddpg.py's default: the `husd` run, shown in the ablation beside the paper's values

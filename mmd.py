@@ -367,13 +367,14 @@ class RunningMeanStd(nn.Module):
 
 
 def particle_entropy_reward(source: Tensor, target: Tensor, k: int, normaliser: RunningMeanStd | None = None,
-                            clip: float = 0.0) -> Tensor:
-    """(B_target,) kNN particle-entropy reward of APT / CIC for each row of `target`.
+                            clip: float = 0.0, minus_mean: bool = False) -> Tensor:
+    """(B_target,) kNN particle-entropy reward of APT / CIC / MOSS for each row of `target`.
 
     Takes the k smallest Euclidean distances from each target row to the source rows (a row counts
     itself when `target is source`); with a `normaliser`, merges these k * B distances into it and
-    divides them by its running *variance* (CIC's choice; URLB's APT uses no normaliser); subtracts
-    `clip` and floors at 0; averages over the k neighbours; returns log(1 + mean).
+    divides them by its running *variance* (CIC's choice; URLB's APT uses no normaliser), after
+    subtracting its running mean when `minus_mean` (MOSS); subtracts `clip` and floors at 0; averages
+    over the k neighbours; returns log(1 + mean).
     """
     _check_matrix("source", source)
     if target is not source:
@@ -388,6 +389,8 @@ def particle_entropy_reward(source: Tensor, target: Tensor, k: int, normaliser: 
         knn = torch.topk(d, k, dim=1, largest=False).values.sqrt()  # (B, k)
         if normaliser is not None:
             normaliser.update(knn.reshape(-1, *normaliser.mean.shape))
+            if minus_mean:
+                knn = knn - normaliser.mean.to(knn.dtype)
             knn = knn / normaliser.var.to(knn.dtype)
         knn = (knn - clip).clamp_min(0.0)
         return torch.log1p(knn.mean(1))

@@ -1,7 +1,7 @@
 """Launch the URLB protocol as a grid of runs on SLURM or on this machine, through submitit.
 
     python sweep.py --dry-run                                   # print the full protocol's commands
-    python sweep.py --launcher slurm --partition gpu            # 4 methods x 3 domains x 12 seeds, finetuning, control
+    python sweep.py --launcher slurm --partition gpu            # 5 methods x 3 domains x 12 seeds, finetuning, control
     python sweep.py --launcher local --workers 2 --domains walker --seeds 0 1 --pretrain-frames 6000 ...
 
 The grid: every script x domain x seed pretrains (`runs/urlb/pretrain/<domain>/<exp_name>/seed<k>/`),
@@ -29,7 +29,7 @@ import tyro
 import urlb_env
 
 ROOT = Path(__file__).resolve().parent
-SCRIPTS = ("husd_ddpg.py", "cic_ddpg.py", "apt_ddpg.py", "becl_ddpg.py")
+SCRIPTS = ("husd_ddpg.py", "cic_ddpg.py", "apt_ddpg.py", "becl_ddpg.py", "moss_ddpg.py")
 CONTROL = "ddpg"
 """the from-scratch control: no pretraining job; each task and seed finetunes `CONTROL_SCRIPT --from-scratch`"""
 CONTROL_SCRIPT = "husd_ddpg.py"

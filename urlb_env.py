@@ -43,6 +43,8 @@ DOMAINS: dict[str, tuple[str, ...]] = {
 }
 """Each domain's four downstream tasks."""
 TASKS: tuple[str, ...] = tuple(t for tasks in DOMAINS.values() for t in tasks)
+EPISODE_STEPS: dict[str, int] = {"walker": 1000, "quadruped": 1000, "jaco": 250}
+"""Steps per episode of each domain's tasks (episodes end by time limit only)."""
 PRETRAIN_TASKS: dict[str, str] = {"walker": "walker_stand", "quadruped": "quadruped_walk",
                                   "jaco": "jaco_reach_top_left"}
 """The environment a domain is pretrained in (its task reward is logged, never used)."""
@@ -219,6 +221,10 @@ class URLBEnv(gym.Env):
         self._episode = 0
         if capture_video:
             self.render()  # no OpenGL: fail now, not at the first evaluation
+
+    @property
+    def max_episode_steps(self) -> int:
+        return EPISODE_STEPS[self.domain]
 
     @property
     def physics(self):

@@ -11,7 +11,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import pytest  # noqa: E402
 
-SCRIPTS = ["husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg"]
+SCRIPTS = ["husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg", "moss_ddpg"]
 TINY = {"batch_size": 32, "hidden_dim": 32, "num_seed_frames": 200, "progress": False, "threads": 1, "cuda": False}
 
 

@@ -366,3 +366,69 @@ def test_actor_gradient_passes_straight_through_the_action_clamp(script):
     hard = torch.autograd.grad(-torch.min(*agent.critic(x, (mu + noise).clamp(-1, 1))).mean(),
                                list(actor0.parameters()))
     assert not torch.allclose(hard[-1], ref[-1], rtol=1e-3)
+
+
+def test_moss_skill_layout_and_mode_schedule():
+    import moss_ddpg as M
+
+    rng = np.random.default_rng(0)
+    a_urlb, _ = M.resolve(M.Args(env_id="walker"))
+    a_maze, _ = M.resolve(M.Args(env_id="square_a"))
+    assert (a_urlb.skill_dim, a_maze.skill_dim) == (32, 20)
+    for _ in range(20):
+        e, c = M.sample_skill(a_urlb, rng), M.sample_skill(a_urlb, rng, control=True)
+        assert (e[16:] == 0).all() and (e[:16] > 0).all() and (e[:16] < 1).all()
+        assert (c[:16] == 0).all() and (c[16:] > 0).all()
+        e, c = M.sample_skill(a_maze, rng), M.sample_skill(a_maze, rng, control=True)
+        assert e[:10].sum() == 1 and e[10:].sum() == 0 and c[:10].sum() == 0 and c[10:].sum() == 1
+    # MOSS's schedule: T // partitions steps per part, explore first
+    assert [M.is_control(a_urlb, t, 1000) for t in (0, 499, 500, 999)] == [False, False, True, True]
+    assert [M.is_control(a_maze, t, 50) for t in (0, 24, 25, 49)] == [False, False, True, True]
+    a4 = dataclasses.replace(a_maze, partitions=4.0)
+    assert [M.is_control(a4, t, 50) for t in (0, 12, 24, 36, 48)] == [False, True, False, True, False]
+    with pytest.raises(ValueError, match="--skill-dim must be even"):
+        M.resolve(M.Args(env_id="walker", skill_dim=31))
+    with pytest.raises(ValueError, match="--partitions must be >= 1"):
+        M.resolve(M.Args(env_id="walker", partitions=0.5))
+
+
+def test_moss_reward_is_signed_particle_entropy_of_obs_against_next_obs():
+    """Explore rows get +H, control rows -H; H for row i: the 16 nearest g(s'_j) of g(s_i) over the whole batch,
+    (d - running mean) / running variance, minus 5e-4, floored at 0, averaged, log1p."""
+    import moss_ddpg as M
+
+    args, _ = M.resolve(M.Args(env_id="walker", hidden_dim=16, batch_size=40))
+    torch.manual_seed(0)
+    agent = M.Agent(args, 3, 2, torch.device("cpu"))
+    rng = np.random.default_rng(1)
+    control = rng.random(40) < 0.5
+    skill = torch.as_tensor(np.stack([M.sample_skill(args, rng, control=bool(c)) for c in control]))
+    g = torch.Generator().manual_seed(2)
+    b = {"obs": torch.randn(40, 3, generator=g), "next_obs": torch.randn(40, 3, generator=g), "skill": skill}
+    r, m = agent.intrinsic_reward(b)
+    with torch.no_grad():
+        src, tgt = agent.cic.state_net(b["obs"]).double(), agent.cic.state_net(b["next_obs"]).double()
+    d = np.array([sorted(float((src[i] - tgt[j]).norm()) for j in range(40))[:16] for i in range(40)])
+    mean, var = d.mean(), d.var()  # the running statistics after their first batch (count starts at 1e-4)
+    h = np.log1p(np.maximum((d - mean) / var - 5e-4, 0).mean(1))
+    np.testing.assert_allclose(r.squeeze(1).numpy(), np.where(control, -h, h), rtol=1e-3, atol=1e-4)
+    assert float(m["charts/control_fraction"]) == pytest.approx(control.mean())
+    assert (r.squeeze(1).numpy()[control] <= 0).all() and (r.squeeze(1).numpy()[~control] >= 0).all()
+
+
+def test_moss_run_switches_to_the_control_half_mid_episode(tmp_path, monkeypatch):
+    import moss_ddpg as M
+
+    seen = []
+    real = M.Agent.act
+
+    def act(self, obs, skill, gen, explore_):
+        seen.append(np.array(skill))
+        return real(self, obs, skill, gen, explore_)
+
+    monkeypatch.setattr(M.Agent, "act", act)
+    run("moss_ddpg", tmp_path, env_id="square_a", num_train_frames=300, num_seed_frames=0, num_eval_trajectories=2)
+    z = np.array(seen[:300]).reshape(6, 50, 20)  # 6 episodes of 50 steps
+    assert (z[:, :25, 10:] == 0).all() and (z[:, :25, :10].sum(2) == 1).all()  # explore: the first half
+    assert (z[:, 25:, :10] == 0).all() and (z[:, 25:, 10:].sum(2) == 1).all()  # control: the second half
+    assert (z[:, :25] == z[:, :1]).all() and (z[:, 25:] == z[:, 25:26]).all()  # one skill per part

@@ -31,7 +31,7 @@ def record_act(monkeypatch, mod):
     return log
 
 
-@pytest.mark.parametrize("script", ["husd_ddpg", "cic_ddpg", "becl_ddpg"])
+@pytest.mark.parametrize("script", ["husd_ddpg", "cic_ddpg", "becl_ddpg", "moss_ddpg"])
 def test_skill_sweep_keeps_the_candidate_with_the_best_reward(script, walker_snapshots, tmp_path, monkeypatch):
     """Rewards that depend on the acting skill only: the sweep must fix the skill whose steps scored best."""
     mod = load(script)
@@ -41,8 +41,14 @@ def test_skill_sweep_keeps_the_candidate_with_the_best_reward(script, walker_sna
     def step(self, action):
         obs, _, term, trunc, info = real_step(self, action)
         z = log[-1][1]
-        # continuous skills c * ones: best c = 0.6 of linspace(0, 1, 6); one-hot: best index 5
-        reward = -abs(float(z.mean()) - 0.62) if script != "becl_ddpg" else float(z.argmax() == 5) + 0.1 * z.argmax()
+        # continuous skills c * ones: best c = 0.6 of linspace(0, 1, 6); one-hot: best index 5; MOSS's half
+        # layout: best the control half at c = 0.5 of linspace(0, 1, 3)
+        if script == "moss_ddpg":
+            reward = -abs(float(z[16:].mean()) - 0.62) - float(z[:16].mean())
+        elif script == "becl_ddpg":
+            reward = float(z.argmax() == 5) + 0.1 * z.argmax()
+        else:
+            reward = -abs(float(z.mean()) - 0.62)
         return obs, reward, term, trunc, info
 
     monkeypatch.setattr(urlb_env.URLBEnv, "step", step)
@@ -54,8 +60,11 @@ def test_skill_sweep_keeps_the_candidate_with_the_best_reward(script, walker_sna
     after = np.array(training[skills * 40:])
     # the paper's candidates c * ones for c in linspace(0, 1, 6) (64-dim skills); BeCL's 16 one-hot skills
     candidates = np.eye(16) if script == "becl_ddpg" else np.linspace(0, 1, 6)[:, None] * np.ones(64)
+    if script == "moss_ddpg":  # [c 1, 0] then [0, c 1], c in linspace(0, 1, 3), halves of 16
+        c = np.linspace(0, 1, 3)[:, None] * np.ones(16)
+        candidates = np.block([[c, np.zeros_like(c)], [np.zeros_like(c), c]])
     np.testing.assert_allclose(swept, np.repeat(candidates, 40, axis=0), atol=1e-7)  # each candidate for its 40 steps
-    best = 3 if script != "becl_ddpg" else 5
+    best = {"becl_ddpg": 5, "moss_ddpg": 4}.get(script, 3)
     assert len(after) == 200 and np.allclose(after, candidates[best], atol=1e-7)
     assert all(np.allclose(z, candidates[best], atol=1e-7) for explore_, z in log if not explore_)  # evaluation too
 

@@ -180,11 +180,11 @@ def test_skill_reward_higher_when_states_depend_on_skills():
 # ------------------------------------------------------------------------------------------------
 # Particle entropy and the running statistic
 # ------------------------------------------------------------------------------------------------
-def entropy_ref(source, target, k, var=None, clip=0.0):
+def entropy_ref(source, target, k, var=None, clip=0.0, mean=0.0):
     out = []
     for t in target:
         d = sorted(float(((t - s) ** 2).sum().sqrt()) for s in source)[:k]
-        d = [max((v / var if var is not None else v) - clip, 0.0) for v in d]
+        d = [max(((v - mean) / var if var is not None else v) - clip, 0.0) for v in d]
         out.append(math.log(1 + np.mean(d)))
     return torch.tensor(out, dtype=torch.float64)
 
@@ -204,6 +204,19 @@ def test_particle_entropy_with_running_variance_matches_cic():
     knn = torch.cdist(src, src).topk(5, largest=False).values.reshape(-1).numpy()
     assert float(rms.count) == knn.size and abs(float(rms.var) - knn.var()) < 1e-12
     torch.testing.assert_close(r, entropy_ref(src, src, 5, var=knn.var(), clip=5e-4), atol=1e-10, rtol=0)
+
+
+def test_particle_entropy_minus_mean_matches_moss():
+    """MOSS: the distances from each obs embedding to the next-obs embeddings, minus the running mean, over
+    the running variance, clipped, averaged, log1p."""
+    obs, nxt = rand(20, 3, seed=33), rand(20, 3, seed=34) * 0.5
+    rms = mmd.RunningMeanStd(epsilon=0.0)
+    r = mmd.particle_entropy_reward(nxt, obs, 5, normaliser=rms, clip=5e-4, minus_mean=True)
+    knn = torch.cdist(obs, nxt).topk(5, largest=False).values.reshape(-1).numpy()
+    assert abs(float(rms.mean) - knn.mean()) < 1e-12 and abs(float(rms.var) - knn.var()) < 1e-12
+    ref = entropy_ref(nxt, obs, 5, var=knn.var(), clip=5e-4, mean=knn.mean())
+    torch.testing.assert_close(r, ref, atol=1e-10, rtol=0)
+    assert (ref == 0).any() and (ref > 0).any()  # below-mean distances are floored: the subtraction matters
 
 
 @pytest.mark.parametrize("epsilon,tol", [(0.0, 1e-12), (1e-4, 1e-5)])

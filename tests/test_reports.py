@@ -254,11 +254,12 @@ def test_report_errors(tmp_path):
 
 def test_study_grid():
     runs = maze_report.study_runs([0, 1, 2])
-    assert len(runs) == 3 * (8 + 6 + 2 + 2)  # the default lambda (15) is not one of the paper's six
+    assert len(runs) == 3 * (10 + 6 + 2 + 2)  # 5 methods x 2 mazes; the default lambda (15) is not one of the six
     names = {(r.maze, r.method) for r in runs}
     assert ("square_a", "husd_lambda100000") in names and ("square_a", "husd_lambda10") in names
     assert ("square_tree", "cic_30skills") in names
-    assert [r.seed for r in runs[:18]] == [0] * 18  # seed 0 of every panel first
+    assert [r.seed for r in runs[:20]] == [0] * 20  # seed 0 of every panel first
+    assert ("square_tree", "moss") in names and next(r for r in runs if r.method == "moss").script == "moss_ddpg.py"
     assert ("square_a", "cic_batch256") in names
     assert next(r for r in runs if r.method == "cic_batch256").flags == ("--batch-size", "256")
     assert {r.script for r in runs} == set(maze_report.SCRIPTS.values())
@@ -503,7 +504,7 @@ def test_paper_reference_table():
 def test_sweep_grid_dependencies_and_skipping(tmp_path):
     a = sweep.Args(runs_dir=str(tmp_path), seeds=(0, 1), domains=("walker", "jaco"), dry_run=True)
     jobs = sweep.build_jobs(a)
-    assert len(jobs) == 4 * 2 * (2 + 8) + 2 * 8  # 4 methods pretrain and finetune; the control finetunes only
+    assert len(jobs) == 5 * 2 * (2 + 8) + 2 * 8  # 5 methods pretrain and finetune; the control finetunes only
     by_name = {j.name: j for j in jobs}
     control = by_name["finetune/walker_flip/ddpg/seed1"]
     assert control.depends_on is None and control.snapshot is None and "--from-scratch" in control.command

@@ -43,7 +43,7 @@ def test_episode_length_and_checker(name):
         _, _, term, trunc, _ = env.step(np.zeros(env.action_space.shape))
         steps += 1
         assert not term
-    assert steps == DIMS[urlb_env.domain_of(name)][2]
+    assert steps == DIMS[urlb_env.domain_of(name)][2] == env.max_episode_steps
 
 
 def random_steps(env, n, seed=0):

@@ -1,0 +1,917 @@
+# docs and implementation details: README.md, section "moss_ddpg.py"
+"""MOSS (A Mixture Of SurpriSes, Zhao et al. 2022) on DDPG: CIC's representation and particle entropy, with each
+episode cut into an explore part (maximise the entropy) and a control part (minimise it), each with its own half
+of the skill vector; finetuning with skill selection, evaluation. One self-contained file."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import random
+import re
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from tqdm import tqdm
+
+import maze_env
+import mmd
+
+SNAPSHOT_FORMAT = 1
+# flags that may change between a run and its --resume (they do not change what is computed)
+RUN_CONTROL_FLAGS = {"resume", "checkpoint_every", "progress", "threads", "track", "wandb_project_name",
+                     "wandb_entity", "capture_video", "cuda", "run_dir"}
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment (also the algorithm tag stored in snapshots)"""
+    env_id: str = "square_a"
+    """a maze layout (square_a, square_tree, ...), a URLB domain (walker, quadruped, jaco: pretraining)
+    or a URLB task (walker_run, ...: finetuning)"""
+    seed: int = 1
+    """seed of the experiment"""
+    mode: Literal["pretrain", "finetune"] = "pretrain"
+    """pretrain with the intrinsic reward, or finetune a snapshot on a task's extrinsic reward"""
+    torch_deterministic: bool = True
+    """if toggled, `torch.backends.cudnn.deterministic=True`"""
+    cuda: bool = True
+    """if toggled, cuda will be used when available"""
+    threads: int = 0
+    """torch CPU threads (0: one on the maze, whose small networks gain nothing from more and slow down
+    badly when threads outnumber free cores; torch's default on URLB)"""
+    track: bool = False
+    """if toggled, this experiment will be tracked with Weights and Biases"""
+    wandb_project_name: str = "husd"
+    """the wandb's project name"""
+    wandb_entity: str | None = None
+    """the entity (team) of wandb's project"""
+    capture_video: bool = False
+    """record videos of the evaluation episodes (URLB only) into the run folder"""
+    run_dir: str | None = None
+    """the run folder (default: runs/<env_id>__<exp_name>__<seed>__<mode>)"""
+    resume: bool = False
+    """continue the run in the run folder from its checkpoint.pt"""
+    checkpoint_every: int = 0
+    """write checkpoint.pt every this many frames, at the next episode end (0: only when the run ends)"""
+    snapshot_path: str | None = None
+    """the pretraining snapshot to finetune (finetune mode)"""
+    from_scratch: bool = False
+    """finetune without a snapshot: the from-scratch control (URLB's `ddpg` row, exp_name "ddpg"): the same
+    DDPG, networks and finetuning loop from a fresh initialisation, no skill input, random actions for the
+    first num_seed_frames"""
+    progress: bool = True
+    """show a tqdm progress bar"""
+
+    # Schedule (URLB's names; None = the default of the setting, see `resolve`)
+    num_train_frames: int | None = None
+    """frames to run (default: 125,000 on the maze = 2,500 episodes x 50; 2,000,000 URLB pretraining;
+    100,000 finetuning)"""
+    num_seed_frames: int = 4000
+    """frames of uniformly random actions before the first update (finetuning: the skill sweep)"""
+    eval_every_frames: int = 10000
+    """evaluate every this many frames (URLB)"""
+    num_eval_episodes: int = 10
+    """deterministic evaluation episodes per evaluation"""
+    snapshot_frames: tuple[int, ...] = (100_000, 500_000, 1_000_000, 2_000_000)
+    """frames at which pretraining writes snapshot_<frames>.pt (URLB); the last frame always writes one"""
+
+    # DDPG (URLB)
+    batch_size: int | None = None
+    """mini-batch size (default: 1024 URLB, 128 maze)"""
+    hidden_dim: int | None = None
+    """hidden width of the actor, the critic and the CIC networks (default: 1024 URLB, 128 maze)"""
+    lr: float = 1e-4
+    """Adam learning rate of every network"""
+    nstep: int = 3
+    """n-step returns"""
+    gamma: float = 0.99
+    """discount"""
+    critic_target_tau: float = 0.01
+    """Polyak rate of the target critic"""
+    update_every_steps: int = 2
+    """one agent update every this many environment steps"""
+    stddev: float = 0.2
+    """exploration noise standard deviation (fixed)"""
+    stddev_clip: float = 0.3
+    """noise clip for the target action and the actor loss"""
+    buffer_size: int = 1_000_000
+    """replay capacity in transitions"""
+
+    # Skills: MOSS's `half` layout, the explore mode draws the first half of the vector, control the second
+    skill_dim: int | None = None
+    """length of the skill vector, two halves (default: 32 URLB = 2 x 16 continuous; 20 maze = 2 x 10 one-hot)"""
+    skill_type: Literal["auto", "uniform", "onehot"] = "auto"
+    """uniform: the mode's half ~ U[0,1]^(skill_dim/2), the other half 0 (URLB); onehot: the mode's half is one of
+    skill_dim/2 one-hot skills (maze); auto: by env"""
+    update_skill_every_step: int = 50
+    """resample the skill every this many steps, at every reset and at every mode switch"""
+    partitions: float = 2.0
+    """an episode of T steps is cut into parts of T // partitions steps: explore, control, explore, ... (MOSS: 2)"""
+
+    # CIC representation and entropy reward
+    cpc_temperature: float = 0.5
+    """temperature of the InfoNCE (CPC) loss"""
+    knn_k: int = 16
+    """neighbours of the particle entropy estimate"""
+    knn_clip: float = 5e-4
+    """subtracted from the normalised kNN distances before flooring at 0"""
+    knn_rms: bool = True
+    """divide the kNN distances by their running variance (CIC, MOSS)"""
+    knn_minus_mean: bool = True
+    """subtract the running mean of the kNN distances before the division (MOSS's `minus_mean`)"""
+
+    # Finetuning
+    num_sweep_skills: int = 80
+    """continuous skills: the explore-half skills [c 1, 0] and the control-half skills [0, c 1], c in
+    linspace(0, 1, num_sweep_skills // 2) each, tried first (one-hot skills: each of them in either half)"""
+    sweep_steps_per_skill: int = 50
+    """steps per swept skill"""
+    expert_table: Literal["husd", "urlb"] = "husd"
+    """expert scores that normalise finetuning returns (HUSD paper Table 4, or URLB's table)"""
+
+    # Maze outputs
+    num_eval_trajectories: int = 20
+    """trajectories per skill sampled at the end of a maze run (with the exploration noise)"""
+
+    # Filled in by `resolve`
+    run_name: str = field(default="", init=False)
+    is_maze: bool = field(default=False, init=False)
+
+
+def resolve(args: Args) -> tuple[Args, dict | None]:
+    """Validate the flags, load the snapshot when finetuning (before anything is built) and fill the
+    defaults that depend on the environment. Returns (args, snapshot or None). Raises ValueError or
+    FileNotFoundError with a message for bad input."""
+    name = args.env_id.lower()
+    args.is_maze = name in maze_env.LAYOUTS
+    if not args.is_maze:
+        import urlb_env
+
+        valid = list(maze_env.LAYOUTS) + list(urlb_env.DOMAINS) + list(urlb_env.TASKS)
+        if name not in valid:
+            raise ValueError(f"unknown env_id {args.env_id!r}; allowed: {', '.join(valid)}")
+        if args.mode == "finetune" and name not in urlb_env.TASKS:
+            raise ValueError(f"finetuning needs a URLB task, got {args.env_id!r}; allowed: {', '.join(urlb_env.TASKS)}")
+    elif args.mode == "finetune":
+        raise ValueError("the maze has no extrinsic reward to finetune on; finetune on a URLB task (e.g. walker_run)")
+    args.env_id = name
+    snapshot = None
+    if args.from_scratch:  # the control: nothing pretrained, no skills
+        if args.mode != "finetune" or args.snapshot_path:
+            raise ValueError("--from-scratch is the finetuning control: use it with --mode finetune and without "
+                             "--snapshot-path")
+        if args.skill_dim not in (None, 0):
+            raise ValueError(f"--from-scratch has no skills; drop --skill-dim={args.skill_dim}")
+        if args.exp_name == Path(__file__).stem:
+            args.exp_name = "ddpg"
+        args.skill_dim, args.skill_type = 0, "none"
+    elif args.mode == "finetune":
+        if not args.snapshot_path:
+            raise ValueError("--mode finetune needs --snapshot-path PATH (a snapshot_<frames>.pt written by "
+                             "pretraining), or --from-scratch for the control")
+        snapshot = load_snapshot(args.snapshot_path, args)
+        for k in ("hidden_dim", "skill_dim", "skill_type"):  # the architecture comes from the snapshot
+            given, stored = getattr(args, k), snapshot["args"][k]
+            if given not in (None, "auto") and given != stored:
+                raise ValueError(f"--{k.replace('_', '-')}={given} disagrees with the snapshot's {stored}")
+            setattr(args, k, stored)
+    big = not args.is_maze
+    if args.num_train_frames is None:
+        args.num_train_frames = 100_000 if args.mode == "finetune" else 2_000_000 if big else 125_000
+    if args.batch_size is None:
+        args.batch_size = 1024 if big else 128
+    if args.hidden_dim is None:
+        args.hidden_dim = 1024 if big else 128
+    if args.skill_type == "auto":
+        args.skill_type = "uniform" if big else "onehot"
+    if args.skill_dim is None:
+        args.skill_dim = 32 if args.skill_type == "uniform" else 20
+    if not args.from_scratch and (args.skill_dim < 2 or args.skill_dim % 2):
+        raise ValueError(f"--skill-dim must be even (two halves, one per mode), got {args.skill_dim}")
+    if not (args.partitions >= 1 and math.isfinite(args.partitions)):
+        raise ValueError(f"--partitions must be >= 1 (parts of an episode), got {args.partitions}")
+    if args.skill_type == "uniform" and not args.from_scratch and args.num_sweep_skills < 2:
+        raise ValueError(f"--num-sweep-skills must be >= 2 (one value per half), got {args.num_sweep_skills}")
+    positive = {"num_train_frames": args.num_train_frames, "batch_size": args.batch_size,
+                "hidden_dim": args.hidden_dim, "skill_dim": args.skill_dim, "nstep": args.nstep,
+                "update_every_steps": args.update_every_steps, "num_eval_episodes": args.num_eval_episodes,
+                "eval_every_frames": args.eval_every_frames, "update_skill_every_step": args.update_skill_every_step,
+                "buffer_size": args.buffer_size, "num_sweep_skills": args.num_sweep_skills,
+                "sweep_steps_per_skill": args.sweep_steps_per_skill, "knn_k": args.knn_k,
+                "num_eval_trajectories": args.num_eval_trajectories}
+    if args.from_scratch:
+        del positive["skill_dim"]  # the control has none
+    bad = [f"--{k.replace('_', '-')}={v}" for k, v in positive.items() if v < 1]
+    if bad or args.num_seed_frames < 0 or args.checkpoint_every < 0:
+        bad = ", ".join(bad) or "--num-seed-frames / --checkpoint-every (>= 0)"
+        raise ValueError(f"these flags must be positive integers: {bad}")
+    if args.batch_size < 8:
+        raise ValueError(f"--batch-size must be >= 8 for the kNN estimate, got {args.batch_size}")
+    if args.knn_k >= args.batch_size:
+        raise ValueError(f"--knn-k must be below --batch-size ({args.batch_size}), got {args.knn_k}")
+    if not (0 < args.gamma <= 1 and 0 < args.critic_target_tau <= 1 and args.lr > 0 and args.stddev >= 0):
+        raise ValueError("need 0 < gamma <= 1, 0 < critic-target-tau <= 1, lr > 0 and stddev >= 0")
+    args.run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{args.mode}"
+    return args, snapshot
+
+
+# ---------------------------------------------------------------------------------------------
+# Environments
+# ---------------------------------------------------------------------------------------------
+def make_env(args: Args, seed: int, video_dir: Path | None = None):
+    if args.is_maze:
+        return maze_env.MazeEnv(args.env_id)
+    import urlb_env
+
+    return urlb_env.make_env(args.env_id, seed, capture_video=video_dir is not None, video_dir=video_dir)
+
+
+# ---------------------------------------------------------------------------------------------
+# Networks (URLB's DDPG for states; CIC's representation)
+# ---------------------------------------------------------------------------------------------
+def weight_init(m: nn.Module) -> None:
+    if isinstance(m, nn.Linear):
+        nn.init.orthogonal_(m.weight.data)
+        nn.init.zeros_(m.bias)
+
+
+def mlp(inp: int, hidden: int, out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                         nn.Linear(hidden, out))
+
+
+class Actor(nn.Module):
+    def __init__(self, inp: int, act_dim: int, hidden: int):
+        super().__init__()
+        self.trunk = nn.Sequential(nn.Linear(inp, hidden), nn.LayerNorm(hidden), nn.Tanh())
+        self.policy = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, act_dim))
+        self.apply(weight_init)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.policy(self.trunk(x)))
+
+
+class Critic(nn.Module):
+    def __init__(self, inp: int, act_dim: int, hidden: int):
+        super().__init__()
+        self.trunk = nn.Sequential(nn.Linear(inp + act_dim, hidden), nn.LayerNorm(hidden), nn.Tanh())
+        self.q1 = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.q2 = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.apply(weight_init)
+
+    def forward(self, x: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.trunk(torch.cat([x, a], dim=-1))
+        return self.q1(h), self.q2(h)
+
+
+class CIC(nn.Module):
+    """g = state_net (obs -> skill_dim), skill_net (query), pred_net (key from g(s), g(s'))."""
+
+    def __init__(self, obs_dim: int, skill_dim: int, hidden: int):
+        super().__init__()
+        self.state_net = mlp(obs_dim, hidden, skill_dim)
+        self.skill_net = mlp(skill_dim, hidden, skill_dim)
+        self.pred_net = mlp(2 * skill_dim, hidden, skill_dim)
+        self.apply(weight_init)
+
+    def forward(self, obs, next_obs, skill):
+        """CPC query skill_net(z) and key pred_net(g(s), g(s'))."""
+        key = self.pred_net(torch.cat([self.state_net(obs), self.state_net(next_obs)], 1))
+        return self.skill_net(skill), key
+
+
+def cpc_loss(query: torch.Tensor, key: torch.Tensor, temperature: float) -> torch.Tensor:
+    """InfoNCE over the batch: each skill's query must pick its own transition's key."""
+    logits = F.normalize(query, dim=1) @ F.normalize(key, dim=1).T / temperature  # (B, B)
+    return F.cross_entropy(logits, torch.arange(len(logits), device=logits.device))
+
+
+def explore(mu: torch.Tensor, std: float, gen: torch.Generator, clip: float | None = None) -> torch.Tensor:
+    """mu + N(0, std^2) noise (clipped to +-clip when given), clamped to [-1 + 1e-6, 1 - 1e-6] straight-through,
+    as URLB's TruncatedNormal: the value is clamped, the gradient passes as if it were not, so a sample pushed
+    past the bound still tells the actor which way to move."""
+    noise = torch.randn(mu.shape, generator=gen, device=mu.device) * std
+    if clip is not None:
+        noise = noise.clamp(-clip, clip)
+    x = mu + noise
+    return x - x.detach() + x.detach().clamp(-1.0 + 1e-6, 1.0 - 1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# Replay: in-RAM numpy, n-step transitions sampled inside episodes
+# ---------------------------------------------------------------------------------------------
+class ReplayBuffer:
+    """Rows are time steps: row j holds obs_j, the action a_j taken there, the reward r_j received and
+    the skill z_j. An episode of T steps writes T + 1 rows (the last one holds the final observation and
+    no action). Row i starts a valid n-step sample once row i + n of the same episode is written."""
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int, skill_dim: int, nstep: int, gamma: float):
+        self.capacity, self.nstep, self.gamma = capacity, nstep, gamma
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.action = np.zeros((capacity, act_dim), dtype=np.float32)
+        self.reward = np.zeros(capacity, dtype=np.float32)
+        self.skill = np.zeros((capacity, skill_dim), dtype=np.float32)
+        self.valid = np.zeros(capacity, dtype=bool)
+        self.t_in_episode = np.zeros(capacity, dtype=np.int64)
+        self.ptr = 0
+        self.size = 0
+        self._t = 0
+        self._n_valid = 0  # = valid[:size].sum(), kept up to date (summing 1e6 flags every step is slow)
+
+    def add(self, obs: np.ndarray, action: np.ndarray | None, reward: float, skill: np.ndarray, first: bool) -> None:
+        """Write one row; `action is None` for the final observation of an episode."""
+        j = self.ptr
+        if first:
+            self._t = 0
+        self.obs[j], self.skill[j], self.reward[j] = obs, skill, reward
+        self.action[j] = 0.0 if action is None else action
+        self._n_valid -= int(self.valid[j])
+        self.valid[j] = False
+        self.t_in_episode[j] = self._t
+        if self._t >= self.nstep:
+            start = (j - self.nstep) % self.capacity
+            self._n_valid += int(not self.valid[start])
+            self.valid[start] = True
+        self._t += 1
+        self.ptr = (j + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def num_valid(self) -> int:
+        return self._n_valid
+
+    def _indices(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        idx = rng.integers(0, self.size, size=n)
+        bad = ~self.valid[idx]
+        while bad.any():  # rejection: valid rows are the vast majority (all but n + 1 per episode)
+            idx[bad] = rng.integers(0, self.size, size=int(bad.sum()))
+            bad = ~self.valid[idx]
+        return idx
+
+    def sample(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """n transitions (obs, action, n-step reward, discount, next_obs = obs n steps later, skill) and
+        `indep_skill`: skills of a second, independent draw of rows (the MMD's marginal samples)."""
+        if self.num_valid() == 0:
+            raise ValueError("the replay buffer holds no complete n-step transition yet")
+        idx = self._indices(n, rng)
+        steps = (idx[:, None] + np.arange(self.nstep)) % self.capacity  # (n, nstep)
+        reward = (self.reward[steps] * self.gamma ** np.arange(self.nstep)).sum(1, dtype=np.float32)
+        return {"obs": self.obs[idx], "action": self.action[idx], "reward": reward[:, None],
+                "discount": np.full((n, 1), self.gamma**self.nstep, dtype=np.float32),
+                "next_obs": self.obs[(idx + self.nstep) % self.capacity], "skill": self.skill[idx],
+                "indep_skill": self.skill[self._indices(n, rng)]}
+
+    def state_dict(self) -> dict:
+        n = self.size
+        return {"obs": self.obs[:n].copy(), "action": self.action[:n].copy(), "reward": self.reward[:n].copy(),
+                "skill": self.skill[:n].copy(), "valid": self.valid[:n].copy(), "t": self.t_in_episode[:n].copy(),
+                "ptr": self.ptr, "size": self.size, "_t": self._t}
+
+    def load_state_dict(self, d: dict) -> None:
+        n = d["size"]
+        self.obs[:n], self.action[:n], self.reward[:n] = d["obs"], d["action"], d["reward"]
+        self.skill[:n], self.valid[:n], self.t_in_episode[:n] = d["skill"], d["valid"], d["t"]
+        self.ptr, self.size, self._t = d["ptr"], n, d["_t"]
+        self._n_valid = int(self.valid[:n].sum())
+
+
+# ---------------------------------------------------------------------------------------------
+# Skills
+# ---------------------------------------------------------------------------------------------
+def sample_skill(args: Args, rng: np.random.Generator, control: bool = False) -> np.ndarray:
+    """MOSS's `half` skill: the mode's half drawn (explore: the first, control: the second), the other half 0."""
+    if args.skill_type == "none":  # the from-scratch control: an empty vector (draws nothing from `rng`)
+        return np.zeros(0, dtype=np.float32)
+    half = args.skill_dim // 2
+    if args.skill_type == "onehot":
+        part = np.eye(half, dtype=np.float32)[rng.integers(half)]
+    else:
+        part = rng.uniform(0.0, 1.0, size=half).astype(np.float32)
+    zero = np.zeros(half, dtype=np.float32)
+    return np.concatenate([zero, part] if control else [part, zero])
+
+
+def is_control(args: Args, t: int, episode_steps: int) -> bool:
+    """Step t of an episode is in the control mode: the odd parts of length T // partitions (MOSS)."""
+    return bool(t // max(1, int(episode_steps // args.partitions)) % 2)
+
+
+def control_rows(skill: torch.Tensor) -> torch.Tensor:
+    """(B,) True for the rows of the control mode: their skill's first half is zero (the layout of sample_skill)."""
+    return (skill[:, : skill.shape[1] // 2] == 0).all(1)
+
+
+def sweep_skills(args: Args) -> np.ndarray:
+    """(S, skill_dim) skills tried one after the other at the start of finetuning, in the `half` layout: the
+    explore-half skills [c 1, 0] and then the control-half skills [0, c 1] for c in linspace(0, 1,
+    num_sweep_skills // 2); for one-hot skills, each of them in either half."""
+    if args.skill_type == "none":  # the from-scratch control: no sweep, random actions first
+        return np.zeros((0, 0), dtype=np.float32)
+    half = args.skill_dim // 2
+    if args.skill_type == "onehot":
+        parts = np.eye(half, dtype=np.float32)
+    else:
+        parts = np.linspace(0.0, 1.0, args.num_sweep_skills // 2, dtype=np.float32)[:, None] * np.ones(half, np.float32)
+    zero = np.zeros_like(parts)
+    return np.concatenate([np.concatenate([parts, zero], 1), np.concatenate([zero, parts], 1)])
+
+
+# ---------------------------------------------------------------------------------------------
+# Snapshots and checkpoints
+# ---------------------------------------------------------------------------------------------
+def atomic_save(obj: dict, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def load_snapshot(path: str, args: Args) -> dict:
+    """Read and check a pretraining snapshot before anything else is built. Raises a clear error for a
+    missing or corrupt file, another algorithm, or another domain."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no snapshot at {p} (pretraining writes runs/<run>/snapshot_<frames>.pt)")
+    try:
+        snap = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception as e:
+        raise ValueError(f"{p} is not a readable snapshot (corrupt or truncated?): {e}") from e
+    if not isinstance(snap, dict) or snap.get("format") != SNAPSHOT_FORMAT or "actor" not in snap:
+        raise ValueError(f"{p} is not a snapshot written by these scripts (format {SNAPSHOT_FORMAT})")
+    if snap["exp_name"] != args.exp_name:
+        raise ValueError(f"{p} was pretrained by {snap['exp_name']!r}, not {args.exp_name!r}: finetune it with "
+                         f"{snap['exp_name']}.py")
+    import urlb_env
+
+    domain = urlb_env.domain_of(args.env_id)
+    if snap["domain"] != domain:
+        raise ValueError(f"{p} was pretrained on the {snap['domain']!r} domain; {args.env_id!r} belongs to {domain!r}")
+    return snap
+
+
+def git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True,
+                             timeout=5)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+# ---------------------------------------------------------------------------------------------
+# The agent's three steps: representation, intrinsic reward, RL update
+# ---------------------------------------------------------------------------------------------
+class Agent:
+    def __init__(self, args: Args, obs_dim: int, act_dim: int, device: torch.device):
+        self.args, self.device = args, device
+        inp = obs_dim + args.skill_dim
+        self.actor = Actor(inp, act_dim, args.hidden_dim).to(device)
+        self.critic = Critic(inp, act_dim, args.hidden_dim).to(device)
+        self.critic_target = Critic(inp, act_dim, args.hidden_dim).to(device)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.cic = CIC(obs_dim, args.skill_dim or 1, args.hidden_dim).to(device)  # (the control: unused, width 1)
+        self.rms = mmd.RunningMeanStd().to(device)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=args.lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=args.lr, fused=True)
+        self.cic_opt = torch.optim.Adam(self.cic.parameters(), lr=args.lr, fused=True)
+
+    def modules(self) -> dict[str, nn.Module | torch.optim.Optimizer]:
+        return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target, "cic": self.cic,
+                "rms": self.rms, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt, "cic_opt": self.cic_opt}
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, skill: np.ndarray, gen: torch.Generator, explore_: bool) -> np.ndarray:
+        x = torch.as_tensor(np.concatenate([obs, skill], -1), device=self.device).unsqueeze(0)
+        mu = self.actor(x)
+        return (explore(mu, self.args.stddev, gen) if explore_ else mu)[0].cpu().numpy()
+
+    def update_representation(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
+        query, key = self.cic(b["obs"], b["next_obs"], b["skill"])
+        loss = cpc_loss(query, key, self.args.cpc_temperature)
+        self.cic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.cic_opt.step()
+        return loss.detach()
+
+    @torch.no_grad()
+    def intrinsic_reward(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """(B, 1) r = +r_entropy on explore rows, -r_entropy on control rows (MOSS), and metrics. r_entropy: the
+        k nearest g(s') of each g(s) in the whole batch (both modes), one running mean and variance."""
+        a = self.args
+        g, gn = self.cic.state_net(b["obs"]), self.cic.state_net(b["next_obs"])  # s' = the n-step next observation
+        r_ent = mmd.particle_entropy_reward(gn, g, a.knn_k, self.rms if a.knn_rms else None, a.knn_clip,
+                                            minus_mean=a.knn_minus_mean)
+        control = control_rows(b["skill"])
+        r = torch.where(control, -r_ent, r_ent)
+        metrics = {"charts/r_entropy": r_ent.mean(), "charts/r_entropy_std": r_ent.std(),
+                   "charts/control_fraction": control.float().mean()}
+        return r.unsqueeze(1), metrics
+
+    def update_critic(self, x, action, reward, discount, next_x, gen) -> tuple[torch.Tensor, torch.Tensor]:
+        with torch.no_grad():
+            next_action = explore(self.actor(next_x), self.args.stddev, gen, self.args.stddev_clip)
+            target_q = reward + discount * torch.min(*self.critic_target(next_x, next_action))
+        q1, q2 = self.critic(x, action)
+        loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+        return loss.detach(), q1.detach().mean()
+
+    def update_actor(self, x, gen) -> torch.Tensor:
+        action = explore(self.actor(x), self.args.stddev, gen, self.args.stddev_clip)
+        self.critic.requires_grad_(False)  # gradients flow through the critic to the action only
+        loss = -torch.min(*self.critic(x, action)).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic.requires_grad_(True)
+        self.actor_opt.step()
+        return loss.detach()
+
+    def update(self, b: dict[str, torch.Tensor], gen: torch.Generator, intrinsic: bool) -> dict[str, torch.Tensor]:
+        """One agent update: intrinsic reward, representation, critic, actor, target. Returns detached
+        metrics (tensors: no host sync)."""
+        m = {}
+        if intrinsic:
+            reward, reward_metrics = self.intrinsic_reward(b)  # as MOSS: with the representation before its step
+            m["losses/cpc_loss"] = self.update_representation(b)
+            m.update(reward_metrics)
+        else:
+            reward = b["reward"]
+        m["charts/batch_reward"] = reward.mean()
+        x = torch.cat([b["obs"], b["skill"]], 1)
+        next_x = torch.cat([b["next_obs"], b["skill"]], 1)
+        m["losses/critic_loss"], m["losses/q_values"] = self.update_critic(x, b["action"], reward, b["discount"],
+                                                                          next_x, gen)
+        m["losses/actor_loss"] = self.update_actor(x, gen)
+        with torch.no_grad():
+            for p, pt in zip(self.critic.parameters(), self.critic_target.parameters(), strict=True):
+                pt.lerp_(p, self.args.critic_target_tau)
+        return m
+
+    def bench_parts(self, b: dict[str, torch.Tensor], gen: torch.Generator) -> dict:
+        """The parts of `update` as separate calls, for bench.py."""
+        x = torch.cat([b["obs"], b["skill"]], 1)
+        next_x = torch.cat([b["next_obs"], b["skill"]], 1)
+        return {"representation": lambda: self.update_representation(b), "reward": lambda: self.intrinsic_reward(b),
+                "critic": lambda: self.update_critic(x, b["action"], b["reward"], b["discount"], next_x, gen),
+                "actor": lambda: self.update_actor(x, gen)}
+
+
+def to_torch(batch: dict[str, np.ndarray], device: torch.device) -> dict[str, torch.Tensor]:
+    return {k: torch.as_tensor(v, device=device) for k, v in batch.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Evaluation
+# ---------------------------------------------------------------------------------------------
+def evaluate(agent: Agent, env, args: Args, skill_fn, gen: torch.Generator) -> float:
+    """Mean return of `num_eval_episodes` deterministic episodes; `skill_fn()` gives each episode's skill."""
+    returns = []
+    for _ in range(args.num_eval_episodes):
+        obs, _ = env.reset()
+        skill, done, ret = skill_fn(), False, 0.0
+        while not done:
+            obs, r, term, trunc, _ = env.step(agent.act(obs, skill, gen, explore_=False))
+            ret += float(r)
+            done = term or trunc
+        returns.append(ret)
+    return float(np.mean(returns))
+
+
+@torch.no_grad()
+def maze_rollouts(agent: Agent, args: Args, skills: np.ndarray, num: int, explore_: bool,
+                  gen: torch.Generator) -> np.ndarray:
+    """(K, num, T+1, 2) trajectories of each skill from the start, all K * num agents stepped at once. A skill
+    is given in its explore half; in the control parts of the episode the same values sit in the control half."""
+    env = maze_env.MazeEnv(args.env_id)
+    K, T = len(skills), env.max_episode_steps
+    pos = np.tile(env.layout.start, (K * num, 1))
+    z_explore = torch.as_tensor(np.repeat(skills, num, axis=0), device=agent.device)
+    z_control = z_explore.roll(args.skill_dim // 2, dims=1)
+    out = np.empty((K * num, T + 1, 2))
+    out[:, 0] = pos
+    for t in range(T):
+        z = z_control if is_control(args, t, T) else z_explore
+        x = torch.cat([torch.as_tensor(pos, dtype=torch.float32, device=agent.device), z], 1)
+        mu = agent.actor(x)
+        a = explore(mu, args.stddev, gen) if explore_ else mu
+        pos = maze_env.step_batch(env.layout, pos, a.cpu().numpy(), env.action_range)
+        out[:, t + 1] = pos
+    return out.reshape(K, num, T + 1, 2)
+
+
+def maze_report(agent: Agent, args: Args, run_dir: Path) -> dict:
+    """The end of a maze run: sampled and deterministic trajectories, the skills picture, the metrics."""
+    gen = torch.Generator(device=agent.device).manual_seed(args.seed + 12345)
+    half = args.skill_dim // 2
+    if args.skill_type == "onehot":  # skill k: one-hot k in the explore half (and in the control half later)
+        skills = np.eye(half, args.skill_dim, dtype=np.float32)
+    else:
+        skills = np.zeros((10, args.skill_dim), dtype=np.float32)
+        skills[:, :half] = np.random.default_rng(args.seed + 12345).uniform(0, 1, (10, half))
+    sampled = maze_rollouts(agent, args, skills, args.num_eval_trajectories, True, gen)
+    det = maze_rollouts(agent, args, skills, 1, False, gen)
+    maze_env.save_trajectories(run_dir / "trajectories.npz", sampled, skills, positions_det=det, layout=args.env_id,
+                               method=args.exp_name, seed=args.seed, frames=args.num_train_frames)
+    disc = maze_env.skill_discriminability(sampled, skills, seed=args.seed)
+    metrics = {"coverage_0.5": maze_env.coverage(sampled, args.env_id, 0.5),
+               "coverage_0.1": maze_env.coverage(sampled, args.env_id, 0.1),
+               "final_state_accuracy": disc["final_state_accuracy"],
+               "trajectory_accuracy": disc["trajectory_accuracy"], "chance": disc["chance"]}
+    title = (f"{args.exp_name} on {args.env_id}, seed {args.seed}: coverage {metrics['coverage_0.5']:.2f}, "
+             f"accuracy {metrics['final_state_accuracy']:.2f}")
+    maze_env.plot_trajectories(sampled, skills, args.env_id, run_dir / "skills.png", title=title)
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return metrics
+
+
+# ---------------------------------------------------------------------------------------------
+# Main
+# ---------------------------------------------------------------------------------------------
+def main(args: Args) -> dict:
+    """Run one pretraining or finetuning run; returns the final metrics."""
+    args, snapshot = resolve(args)
+    run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.run_name
+    ckpt_path = run_dir / "checkpoint.pt"
+    done_path = run_dir / "done.json"
+    checkpoint = None
+    if run_dir.exists() and any(run_dir.iterdir()):
+        if not args.resume:
+            raise FileExistsError(f"run folder {run_dir} is not empty; pass --resume to continue it, or choose "
+                                  "another --run-dir / --seed")
+        if done_path.exists():
+            print(f"{run_dir} is already complete ({done_path.name}); nothing to do")
+            return json.loads(done_path.read_text())
+        if ckpt_path.exists():
+            try:
+                checkpoint = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+            except Exception as e:
+                raise ValueError(f"{ckpt_path} is unreadable ({e}); move it away to restart the run from "
+                                 "scratch") from e
+            saved, now = checkpoint["args"], asdict(args)
+            defaults = {f.name: f.default for f in fields(Args)}  # a flag added after the checkpoint: its default
+            differ = [k for k in now if k not in RUN_CONTROL_FLAGS and saved.get(k, defaults[k]) != now[k]]
+            if differ:
+                raise ValueError(f"--resume: {', '.join(differ)} differ from the checkpointed run in {run_dir}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    # Seeding
+    random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    if args.threads > 0 or args.is_maze:
+        torch.set_num_threads(args.threads or 1)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    rng = np.random.default_rng(args.seed)
+    gen = torch.Generator(device=device).manual_seed(args.seed)
+
+    # Environments
+    env = make_env(args, args.seed)
+    eval_env = None if args.is_maze else make_env(args, args.seed + 10_000,
+                                                  video_dir=run_dir / "videos" if args.capture_video else None)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    agent = Agent(args, obs_dim, act_dim, device)
+    if snapshot is not None:
+        if (snapshot["obs_dim"], snapshot["act_dim"]) != (obs_dim, act_dim):
+            raise ValueError(f"snapshot dims (obs {snapshot['obs_dim']}, act {snapshot['act_dim']}) do not match "
+                             f"{args.env_id} (obs {obs_dim}, act {act_dim})")
+        # actor and critic trunk from pretraining; fresh Q heads; the target starts as the critic
+        agent.actor.load_state_dict(snapshot["actor"])
+        agent.critic.trunk.load_state_dict({k[len("trunk."):]: v for k, v in snapshot["critic"].items()
+                                            if k.startswith("trunk.")})
+        agent.critic_target.load_state_dict(agent.critic.state_dict())
+    rb = ReplayBuffer(min(args.buffer_size, args.num_train_frames + args.num_train_frames // 10 + 10), obs_dim,
+                      act_dim, args.skill_dim, args.nstep, args.gamma)
+
+    # State of the loop
+    step, episode, next_ckpt = 0, 0, args.checkpoint_every or None
+    elapsed_before = 0.0  # training seconds of earlier processes of this run (None: not recorded)
+    candidates = sweep_skills(args) if args.mode == "finetune" else np.zeros((0, args.skill_dim), np.float32)
+    sweep_scores = np.zeros(len(candidates))
+    chosen_skill = None
+    if checkpoint is not None:
+        for k, mod in agent.modules().items():
+            mod.load_state_dict(checkpoint["agent"][k])
+        rb.load_state_dict(checkpoint["buffer"])
+        rng.bit_generator.state = checkpoint["rng"]
+        gen.set_state(checkpoint["gen"])
+        step, episode = checkpoint["step"], checkpoint["episode"]
+        elapsed_before = checkpoint.get("elapsed_s")  # absent in checkpoints written before it was kept
+        sweep_scores = checkpoint["sweep_scores"]
+        chosen_skill = checkpoint["chosen_skill"]
+        next_ckpt = checkpoint["next_ckpt"]
+        env.unwrapped.set_rng_state(checkpoint["env_rng"])
+        if eval_env is not None:
+            eval_env.unwrapped.set_rng_state(checkpoint["eval_env_rng"])
+
+    # Logging
+    from torch.utils.tensorboard import SummaryWriter
+
+    config = {**asdict(args), "versions": {"python": sys.version.split()[0], "torch": torch.__version__,
+                                           "numpy": np.__version__}, "git_commit": git_commit()}
+    (run_dir / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
+    if args.track:
+        import wandb
+
+        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True, config=config,
+                   name=args.run_name, id=args.run_name, resume="allow", dir=str(run_dir))
+    writer = SummaryWriter(str(run_dir))
+    eval_csv = run_dir / "eval.csv"
+    keep = []  # rows written before the checkpoint survive a resume; later ones are redone
+    if checkpoint is not None and eval_csv.exists():
+        with eval_csv.open() as f:
+            keep = [r for r in csv.DictReader(f) if int(r["frame"]) <= step]
+    with eval_csv.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["frame", "episode_reward", "normalized_score"])
+        w.writerows([[r["frame"], r["episode_reward"], r["normalized_score"]] for r in keep])
+    expert = None
+    if not args.is_maze:
+        import urlb_env
+
+        task = urlb_env.pretrain_task(args.env_id) if args.mode == "pretrain" else args.env_id
+        expert = urlb_env.expert_score(task, args.expert_table)
+
+    def save_snapshot(frame: int) -> None:
+        domain = args.env_id if args.is_maze else urlb_env.domain_of(args.env_id)
+        atomic_save({"format": SNAPSHOT_FORMAT, "exp_name": args.exp_name, "env_id": args.env_id, "domain": domain,
+                     "obs_dim": obs_dim, "act_dim": act_dim, "args": asdict(args), "frame": frame,
+                     "actor": agent.actor.state_dict(), "critic": agent.critic.state_dict(),
+                     "cic": agent.cic.state_dict(), "rms": agent.rms.state_dict()}, run_dir / f"snapshot_{frame}.pt")
+
+    def save_checkpoint() -> None:
+        check_finite(sums, step)  # never checkpoint a diverged run: the last good checkpoint stays
+        atomic_save({"args": asdict(args), "step": step, "episode": episode, "next_ckpt": next_ckpt,
+                     "agent": {k: m.state_dict() for k, m in agent.modules().items()}, "buffer": rb.state_dict(),
+                     "rng": rng.bit_generator.state, "gen": gen.get_state(),
+                     "rng_eval": rng_eval.bit_generator.state, "gen_eval": gen_eval.get_state(),
+                     "env_rng": env.unwrapped.rng_state(),
+                     "eval_env_rng": None if eval_env is None else eval_env.unwrapped.rng_state(),
+                     "sweep_scores": sweep_scores, "chosen_skill": chosen_skill,
+                     "elapsed_s": None if elapsed_before is None else elapsed_before + time.time() - start_time},
+                    ckpt_path)
+
+    def log_eval(frame: int) -> None:
+        def skill_fn():
+            return chosen_skill if chosen_skill is not None else sample_skill(args, rng_eval)
+
+        ret = evaluate(agent, eval_env, args, skill_fn, gen_eval)
+        score = ret / expert
+        writer.add_scalar("eval/episode_reward", ret, frame)
+        writer.add_scalar("eval/normalized_score", score, frame)
+        with eval_csv.open("a", newline="") as f:
+            csv.writer(f).writerow([frame, f"{ret:.4f}", f"{score:.6f}"])
+        bar.write(f"frame {frame}: eval return {ret:.1f} (normalised {score:.3f})")
+
+    # Evaluation uses its own random streams, so that evaluating never changes training
+    rng_eval = np.random.default_rng(args.seed + 1)
+    gen_eval = torch.Generator(device=device).manual_seed(args.seed + 1)
+    if checkpoint is not None:
+        rng_eval.bit_generator.state = checkpoint["rng_eval"]
+        gen_eval.set_state(checkpoint["gen_eval"])
+    sums: dict[str, torch.Tensor] = {}
+    n_updates, log_every = 0, 1000
+    intrinsic = args.mode == "pretrain"
+    sweep_len = len(candidates) * args.sweep_steps_per_skill
+    episode_steps = env.unwrapped.max_episode_steps
+    part_len = max(1, int(episode_steps // args.partitions))  # a new skill at every switch of mode
+    bar = tqdm(total=args.num_train_frames, initial=step, disable=not args.progress, desc=args.run_name,
+               dynamic_ncols=True)
+    start_time, start_step = time.time(), step
+
+    obs, _ = env.reset(seed=args.seed if checkpoint is None else None)
+    # (finetuning sets the skill in the loop; drawing one here would shift the random stream on resume)
+    skill = sample_skill(args, rng) if args.mode == "pretrain" else np.zeros(args.skill_dim, dtype=np.float32)
+    ep_return, ep_len, first = 0.0, 0, True
+    while step < args.num_train_frames:
+        # skill: resampled every update_skill_every_step steps in pretraining; swept, then fixed, in finetuning
+        if args.mode == "finetune":
+            if step < sweep_len:
+                skill = candidates[step // args.sweep_steps_per_skill]
+            elif chosen_skill is None and len(candidates) > 0:
+                best = int(np.argmax(sweep_scores))
+                chosen_skill = candidates[best]
+                for k_, v in enumerate(sweep_scores):
+                    writer.add_scalar("charts/skill_sweep_reward", v, k_)
+                writer.add_scalar("charts/chosen_skill_index", best, step)
+                bar.write(f"skill sweep: best of {len(candidates)} is #{best} (mean reward {sweep_scores[best]:.4f})")
+            if chosen_skill is not None:
+                skill = chosen_skill
+        elif ep_len > 0 and (ep_len % args.update_skill_every_step == 0 or ep_len % part_len == 0):
+            skill = sample_skill(args, rng, control=is_control(args, ep_len, episode_steps))
+
+        # act: random actions while seeding (pretraining), the pretrained policy during the sweep
+        if step < args.num_seed_frames and (args.mode == "pretrain" or sweep_len == 0):
+            action = rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
+        else:
+            action = agent.act(obs, skill, gen, explore_=True)
+        next_obs, reward, term, trunc, info = env.step(action)
+        rb.add(obs, action, float(reward), skill, first)
+        first = False
+        if step < sweep_len:
+            sweep_scores[step // args.sweep_steps_per_skill] += float(reward) / args.sweep_steps_per_skill
+        obs, ep_return, ep_len = next_obs, ep_return + float(reward), ep_len + 1
+        step += 1
+        bar.update(1)
+
+        # update
+        if step >= args.num_seed_frames and step % args.update_every_steps == 0 and rb.num_valid() > 0:
+            b = to_torch(rb.sample(args.batch_size, rng), device)
+            m = agent.update(b, gen, intrinsic)
+            for k, v in m.items():
+                sums[k] = sums[k] + v if k in sums else v.clone()
+            n_updates += 1
+            if n_updates % log_every == 0:
+                check_finite(sums, step)
+                for k, v in sums.items():
+                    writer.add_scalar(k, float(v) / log_every, step)
+                sums = {}
+                sps = int((step - start_step) / (time.time() - start_time))
+                writer.add_scalar("charts/SPS", sps, step)
+
+        # evaluation and snapshots before a checkpoint of the same step, so that a resumed run never skips them
+        if not args.is_maze and step % args.eval_every_frames == 0:
+            log_eval(step)
+        pretraining_urlb = not args.is_maze and args.mode == "pretrain"
+        if pretraining_urlb and step in args.snapshot_frames and step < args.num_train_frames:
+            save_snapshot(step)
+
+        # episode end: the final observation closes the episode in the buffer
+        if term or trunc:
+            rb.add(obs, None, 0.0, skill, False)
+            writer.add_scalar("charts/episodic_return", ep_return, step)
+            writer.add_scalar("charts/episodic_length", ep_len, step)
+            episode += 1
+            if next_ckpt is not None and step >= next_ckpt and step < args.num_train_frames:
+                next_ckpt += args.checkpoint_every * max(1, (step - next_ckpt) // args.checkpoint_every + 1)
+                save_checkpoint()
+            obs, _ = env.reset()
+            skill = sample_skill(args, rng) if args.mode == "pretrain" else skill
+            ep_return, ep_len, first = 0.0, 0, True
+    bar.close()
+    check_finite(sums, step)
+
+    # time_s: the whole run across resumes (None if an earlier process did not record its share)
+    this_process = time.time() - start_time
+    result: dict = {"frames": step, "time_s": None if elapsed_before is None else elapsed_before + this_process,
+                    "time_s_this_process": this_process}
+    if args.mode == "pretrain":
+        save_snapshot(step)
+    if args.is_maze:
+        result.update(maze_report(agent, args, run_dir))
+        print(f"coverage (bins 0.5 / 0.1): {result['coverage_0.5']:.3f} / {result['coverage_0.1']:.3f}; skill accuracy "
+              f"from final states {result['final_state_accuracy']:.3f}, from trajectories "
+              f"{result['trajectory_accuracy']:.3f} (chance {result['chance']:.3f}); picture: {run_dir / 'skills.png'}")
+    elif step % args.eval_every_frames != 0:
+        log_eval(step)
+    env.close()
+    if eval_env is not None:
+        eval_env.close()  # writes the video of the last evaluation episode
+    writer.close()
+    atomic_write_json(done_path, result)
+    if ckpt_path.exists():
+        ckpt_path.unlink()  # the run is complete: snapshots and eval.csv hold what is needed
+    return result
+
+
+def check_finite(sums: dict[str, torch.Tensor], step: int) -> None:
+    """Stop with a clear message when a logged loss or reward went NaN or inf (sums since the last log)."""
+    if not sums:
+        return
+    bad = [k for k, v in sums.items() if not torch.isfinite(v).all()]
+    if bad:
+        raise FloatingPointError(f"non-finite {', '.join(bad)} at or before step {step}; the run stops here and "
+                                 "keeps its last checkpoint (try a lower learning rate)")
+
+
+def atomic_write_json(path: Path, obj: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=float) + "\n")
+    os.replace(tmp, path)
+
+
+if __name__ == "__main__":
+    cli_args = tyro.cli(Args)
+    try:
+        main(cli_args)
+    except (ValueError, OSError, FloatingPointError) as e:  # bad input, missing files or libraries, divergence
+        sys.exit(f"error: {e}")
+    except (MemoryError, RuntimeError) as e:  # an allocation that cannot succeed, e.g. a huge --hidden-dim
+        text = str(e)
+        if not isinstance(e, MemoryError) and "allocate" not in text and "out of memory" not in text:
+            raise
+        asked = re.search(r"allocate (\d+) bytes", text)
+        detail = f"{int(asked.group(1)) / 2**30:,.1f} GiB requested" if asked else text.splitlines()[0] if text else ""
+        sys.exit(f"error: out of memory ({detail}); lower --hidden-dim, --batch-size or --buffer-size")
