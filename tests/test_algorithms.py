@@ -27,7 +27,10 @@ def test_maze_pretraining_end_to_end(script, tmp_path):
     data = maze_env.load_trajectories(tmp_path / "trajectories.npz")
     assert data["positions"].shape == (10, 3, 51, 2) and data["positions_det"].shape == (10, 1, 51, 2)
     assert maze_env.LAYOUTS["square_a"].contains(data["positions"]).all()
-    assert 0 < res["coverage_0.5"] <= 1 and res["chance"] == 0.1
+    # the reported coverage is that of the saved sampled trajectories, and more than the start's bin
+    assert res["coverage_0.5"] == maze_env.coverage(data["positions"], "square_a", 0.5)
+    assert res["coverage_0.5"] > maze_env.coverage(data["positions"][:, :, :1], "square_a", 0.5)
+    assert res["chance"] == 0.1
     assert list(tmp_path.glob("events.out.tfevents.*"))
 
 
@@ -181,7 +184,7 @@ def test_short_maze_run_learns_separable_skills(tmp_path):
     res = load("husd_ddpg").main(load("husd_ddpg").Args(run_dir=str(tmp_path), num_train_frames=12_000,
                                                         progress=False, seed=0))
     assert res["final_state_accuracy"] >= 0.5 and res["coverage_0.5"] > 0.3
-    assert np.isfinite([res["trajectory_accuracy"]]).all()
+    assert res["trajectory_accuracy"] >= 2 * res["chance"]
 
 
 @pytest.mark.parametrize("script", ["husd_ddpg", "cic_ddpg"])
@@ -197,7 +200,9 @@ def test_cpc_loss_matches_brute_force_infonce(script):
     assert float(mod.cpc_loss(q, k, 0.5)) == pytest.approx(ref / 6, abs=1e-10)
 
 
-def test_cic_reward_is_husd_reward_without_mmd():
+def test_cic_reward_matches_its_definition_and_husd_at_lambda_0():
+    """CIC's reward: for each g(s'_i), the 16 nearest g(s'_j) of the batch (itself included), divided by the
+    running variance of those distances, minus 5e-4, floored at 0, averaged, log1p; HUSD at lambda 0 gives it."""
     import cic_ddpg
     import husd_ddpg
 
@@ -211,7 +216,13 @@ def test_cic_reward_is_husd_reward_without_mmd():
     skill = torch.eye(10)[torch.randint(0, 10, (64,), generator=g)]
     b = {"obs": torch.randn(64, 2, generator=g), "next_obs": torch.randn(64, 2, generator=g), "skill": skill,
          "indep_skill": skill.flip(0)}
-    torch.testing.assert_close(agent_h.intrinsic_reward(b)[0], agent_c.intrinsic_reward(b)[0])
+    r_c = agent_c.intrinsic_reward(b)[0].squeeze(1).numpy()
+    with torch.no_grad():
+        gn = agent_c.cic.state_net(b["next_obs"]).double()
+    d = np.array([sorted(float((gn[i] - gn[j]).norm()) for j in range(64))[:16] for i in range(64)])
+    ref = np.log1p(np.maximum(d / d.var() - 5e-4, 0).mean(1))  # running variance after one batch (count 1e-4)
+    np.testing.assert_allclose(r_c, ref, rtol=1e-3, atol=1e-5)
+    torch.testing.assert_close(agent_h.intrinsic_reward(b)[0].squeeze(1).numpy(), r_c)
 
 
 def test_husd_intrinsic_reward_scale_multiplies_the_whole_reward():
@@ -310,7 +321,13 @@ def test_replay_nstep_sampling_stays_inside_episodes_and_wraps(script):
     b = rb.sample(500, np.random.default_rng(0))
     obs, nxt, act = b["obs"][:, 0], b["next_obs"][:, 0], b["action"][:, 0]
     assert (nxt - obs == 3).all()  # next_obs is 3 steps later, never across an episode boundary
-    assert (b["skill"][:, 0] >= 1).all()  # episode 0 was overwritten and never sampled with stale rows
+    # brute force: the buffer holds the last 53 of the 84 rows (global rows 31..83); episode e's rows are
+    # 21e .. 21e + 20 (its final observation last); a start t is valid if t + 3 <= 20 and the row is held
+    held = set(range(84 - 53, 84))
+    valid = {21 * e + t for e in range(4) for t in range(18) if 21 * e + t in held}
+    assert rb.num_valid() == len(valid) == 8 + 18 + 18
+    assert set(obs.astype(int)) == valid  # 500 draws reach every valid start, and only those
+    assert (b["skill"][:, 0] >= 1).all()
     np.testing.assert_allclose(b["reward"][:, 0], act + 0.5 * (act + 1) + 0.25 * (act + 2))  # r_t = t
     assert (b["discount"] == 0.125).all() and b["indep_skill"].shape == (500, 1)
 

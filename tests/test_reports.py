@@ -280,7 +280,7 @@ def test_study_grid():
     assert maze_report.resolved_config(extra[4])["stddev"] == 0.05
 
 
-def test_launch_skips_resumes_and_records_failure(tmp_path):
+def test_launch_skips_done_runs_and_records_failure(tmp_path):
     runs_dir, out = tmp_path / "runs", tmp_path / "out"
     tiny = ("--num-train-frames", "300", "--num-seed-frames", "100", "--batch-size", "32", "--hidden-dim", "16",
             "--num-eval-trajectories", "4")
