@@ -310,8 +310,42 @@ def bench_agents(reps: int = 15) -> None:
           "\n".join(lines))
 
 
+# ---------------------------------------------------------------------------------------------
+# stages: what a reduced URLB study costs on this machine (walker pretraining at width and batch 256)
+# ---------------------------------------------------------------------------------------------
+def bench_stages(frames: int = 6000, width: int = 256) -> None:
+    """Walker pretraining of every method at hidden = batch = `width`, one thread, two runs side by side
+    (as a local sweep runs them): frames per second over `frames` frames after `width` seed frames."""
+    import subprocess
+
+    scripts = [s for s in AGENT_SCRIPTS if (Path(__file__).parent / f"{s}.py").exists()]
+    results: dict[str, dict[str, float]] = {}
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(0, len(scripts), 2):
+            procs = {}
+            for script in scripts[i:i + 2]:
+                cmd = [sys.executable, str(Path(__file__).parent / f"{script}.py"), "--env-id", "walker",
+                       "--num-train-frames", str(frames + width), "--num-seed-frames", str(width),
+                       "--hidden-dim", str(width), "--batch-size", str(width), "--eval-every-frames", str(10**9),
+                       "--threads", "1", "--no-progress", "--run-dir", f"{d}/{script}", "--buffer-size", "20000",
+                       "--num-eval-episodes", "1"]
+                procs[script] = (time.perf_counter(), subprocess.Popen(cmd, stdout=subprocess.DEVNULL))
+            for script, (t0, proc) in procs.items():
+                if proc.wait() != 0:
+                    raise RuntimeError(f"bench stages: {script} failed")
+                seconds = time.perf_counter() - t0
+                results[script] = {"frames": frames + width, "seconds": seconds, "fps": (frames + width) / seconds}
+    lines = [f"Walker pretraining at hidden {width}, batch {width}, one thread per run, two runs side by side: "
+             f"{frames + width:,} frames ({width} random seed frames, then an update every 2 frames), including "
+             "start-up and one final evaluation episode.", "",
+             "| script | seconds | frames/s | hours per 250k frames |", "|---|---|---|---|"]
+    for script, r in results.items():
+        lines.append(f"| {script} | {r['seconds']:.1f} | {r['fps']:.1f} | {250_000 / r['fps'] / 3600:.2f} |")
+    write("stages", {"frames": frames + width, "width": width, "pretrain": results}, "\n".join(lines))
+
+
 SECTIONS: dict[str, Callable[[], None]] = {"mmd": bench_mmd, "maze": bench_maze, "urlb": bench_urlb,
-                                           "agents": bench_agents}
+                                           "agents": bench_agents, "stages": bench_stages}
 
 
 if __name__ == "__main__":
