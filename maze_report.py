@@ -26,6 +26,7 @@ random-policy row, `tables.md` and `summary.json`, and the figures, go to `resul
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -54,6 +55,9 @@ MAZES = ("square_a", "square_tree")
 LAMBDAS = (0, 10, 100, 1000, 10000, 100000)
 DEFAULT_LAMBDA = 15  # husd_ddpg.py's default: the `husd` run, shown in the ablation beside the paper's values
 PAPER_FRAMES = 125_000
+CORE_FIX = "63033203b57af9acc94f6ecb8ab12993134c9b35"
+"""The straight-through action clamp: runs trained by an earlier commit are stale (a saturated action into a
+wall got no actor gradient there), and the report refuses them unless told to mark them (--allow-stale)."""
 PARTS = ("core", "tree30", "lambda", "batch256")
 EXTRA_PARTS = ("large_lambda",)  # investigations: launched only when named (--part large_lambda)
 # Why the paper's large lambdas collapse on the maze (README, claim iii). Each probe keeps lambda's objective with
@@ -463,9 +467,21 @@ COLUMNS = [("coverage_all_0.5", "cov. all 0.5"), ("coverage_all_0.1", "cov. all 
 # ---------------------------------------------------------------------------------------------
 # Reading runs and aggregating
 # ---------------------------------------------------------------------------------------------
+@functools.cache
+def trained_before_core_fix(commit: str | None) -> bool:
+    """Whether the commit that trained a run comes before CORE_FIX (a run naming no commit, or one this
+    repository's history does not hold, counts as before: it cannot be shown to be current)."""
+    if not commit:
+        return True
+    rc = subprocess.run(["git", "merge-base", "--is-ancestor", CORE_FIX, commit], cwd=ROOT, capture_output=True,
+                        timeout=30).returncode
+    return rc != 0
+
+
 def read_runs(src: Path) -> dict[tuple[str, str], dict[int, dict]]:
-    """{(maze, method): {seed: {"positions", "skills", "meta"}}} for every src/<maze>/<method>/seed<k>/
-    trajectories.npz (a run writes it when it finishes, atomically)."""
+    """{(maze, method): {seed: {"positions", "skills", "meta", "minutes", "commit"}}} for every
+    src/<maze>/<method>/seed<k>/trajectories.npz (a run writes it when it finishes, atomically); "commit"
+    is the git commit in the run's config.json (None without one)."""
     found: dict[tuple[str, str], dict[int, dict]] = {}
     for path in sorted(src.glob("*/*/seed*/trajectories.npz")):
         maze, method, seed_dir = path.parts[-4:-1]
@@ -482,6 +498,11 @@ def read_runs(src: Path) -> dict[tuple[str, str], dict[int, dict]]:
         except json.JSONDecodeError as e:
             raise ValueError(f"{done} is not valid JSON: {e}") from e
         data["minutes"] = math.nan if time_s is None else time_s / 60  # None: a resume lost the earlier share
+        cfg = path.parent / "config.json"
+        try:
+            data["commit"] = json.loads(cfg.read_text()).get("git_commit") if cfg.exists() else None
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{cfg} is not valid JSON: {e}") from e
         if data["meta"].get("layout", maze) != maze:
             raise ValueError(f"{path} holds trajectories of {data['meta']['layout']!r}, not of {maze!r}")
         found.setdefault((maze, method), {})[seed] = data
@@ -552,18 +573,28 @@ def figure(panels: list[tuple[str, str, dict | None]], ncols: int, path: Path, s
 # ---------------------------------------------------------------------------------------------
 # Report
 # ---------------------------------------------------------------------------------------------
-def report(src: Path, out: Path, figure_seed: int = 0) -> dict:
-    """Figures, tables.md and summary.json under `out` from the trajectory files under `src`."""
+def report(src: Path, out: Path, figure_seed: int = 0, allow_stale: bool = False) -> dict:
+    """Figures, tables.md and summary.json under `out` from the trajectory files under `src`. Runs trained
+    before CORE_FIX are refused, or with `allow_stale` reported under a warning that names them."""
     runs = read_runs(src)
     if not runs:
         raise FileNotFoundError(f"no finished runs under {src} (expected <maze>/<method>/seed<k>/trajectories.npz)")
+    stale = sorted(f"{maze}/{method}/seed{s}" for (maze, method), seeds in runs.items() for s, d in seeds.items()
+                   if trained_before_core_fix(d["commit"]))
+    if stale and not allow_stale:
+        raise ValueError(f"{len(stale)} run(s) under {src} were trained before the straight-through action clamp "
+                         f"(commit {CORE_FIX[:7]}) or name no commit in config.json, e.g. {stale[0]}; retrain them "
+                         "(python maze_report.py --launch) or pass --allow-stale to report them, marked")
     out.mkdir(parents=True, exist_ok=True)
     if src.resolve() != out.resolve():
         for (maze, method), seeds in runs.items():
             for seed in seeds:
                 collect(Run(maze, method, seed), src, out)
-    summary: dict = {"per_seed": {}, "aggregate": {}}
-    lines = ["# Maze study", "",
+    summary: dict = {"per_seed": {}, "aggregate": {}, "stale_runs": stale}
+    warning = [f"**Stale: {len(stale)} of {sum(map(len, runs.values()))} runs were trained before the straight-"
+               f"through action clamp (commit {CORE_FIX[:7]}); their numbers are not what the current scripts "
+               f"produce: {', '.join(stale)}.**", ""] if stale else []
+    lines = ["# Maze study", "", *warning,
              "Generated by `python maze_report.py` from the sampled trajectories (exploration noise on, 20 per "
              "skill) of each run; mean ± standard error over seeds. Coverage: fraction of free-space bins "
              "visited (bin side 0.5 or 0.1) by all states or by final states only. Accuracy: held-out 1-NN "
@@ -661,6 +692,9 @@ def main(argv: list[str] | None = None) -> None:
                    help="launch only these methods (e.g. cic husd_lambda0; default: all of the study's)")
     p.add_argument("--workers", type=int, default=2, help="runs at a time (1 torch thread each)")
     p.add_argument("--retry-failed", action="store_true", help="rerun runs that failed before")
+    p.add_argument("--allow-stale", action="store_true",
+                   help=f"report runs trained before the core fix (commit {CORE_FIX[:7]}), marked as stale, instead "
+                        "of refusing them")
     p.add_argument("--num-train-frames", type=int, default=None,
                    help="reduced budget for a quick check (the study uses the scripts' default, 125,000)")
     a = p.parse_args(argv)
@@ -703,7 +737,7 @@ def main(argv: list[str] | None = None) -> None:
               f"{len(failed)} failed {failed if failed else ''}")
     src = a.runs_from or a.out
     try:
-        report(src, a.out)
+        report(src, a.out, allow_stale=a.allow_stale)
     except (FileNotFoundError, ValueError) as e:
         sys.exit(f"error: {e}")
 

@@ -4,6 +4,7 @@ every error path) and sweep.py (the grid, skipping, dependencies, a tiny sweep t
 
 import json
 import math
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -145,9 +146,16 @@ def test_trajectory_metrics_final_coverage_definition():
     assert m["final_state_accuracy"] == 1.0
 
 
-def write_run(root: Path, maze: str, method: str, seed: int, positions: np.ndarray, frames=125_000):
-    maze_env.save_trajectories(root / maze / method / f"seed{seed}" / "trajectories.npz", positions,
-                               np.eye(positions.shape[0]), layout=maze, frames=frames)
+HEAD = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parents[1], capture_output=True,
+                      text=True).stdout.strip()  # a commit after the core fix
+
+
+def write_run(root: Path, maze: str, method: str, seed: int, positions: np.ndarray, frames=125_000, commit=HEAD):
+    d = root / maze / method / f"seed{seed}"
+    maze_env.save_trajectories(d / "trajectories.npz", positions, np.eye(positions.shape[0]), layout=maze,
+                               frames=frames)
+    if commit is not None:
+        (d / "config.json").write_text(json.dumps({"git_commit": commit}))
 
 
 def places_mmd_exact(G, K=10, sep=3.0, bandwidths=(0.1, 0.325, 0.55, 0.775, 1.0)):
@@ -199,6 +207,7 @@ def test_report_end_to_end(tmp_path):
     write_run(src, "square_a", "cic_batch256", 0, clustered(seed=9))
     write_run(src, "square_tree", "husd_30skills", 0, clustered(K=30, layout="square_tree"), frames=2000)
     summary = maze_report.report(src, out)
+    assert summary["stale_runs"] == [] and "Stale" not in (out / "tables.md").read_text()
     agg = summary["aggregate"]
     assert agg["square_a/husd"]["n"] == 2 and agg["square_a/husd"]["final_state_accuracy"][0] == 1.0
     assert agg["square_a/cic"]["final_state_accuracy"][0] < 0.4  # random walks: no skills
@@ -218,6 +227,22 @@ def test_report_end_to_end(tmp_path):
     per = summary["per_seed"]["square_a/cic"]
     v = [per[0]["coverage_all_0.5"], per[1]["coverage_all_0.5"]]
     assert agg["square_a/cic"]["coverage_all_0.5"][1] == pytest.approx(np.std(v, ddof=1) / math.sqrt(2))
+
+
+def test_runs_from_before_the_core_fix_are_refused_or_marked(tmp_path):
+    src = tmp_path / "src"
+    before = subprocess.run(["git", "rev-parse", maze_report.CORE_FIX + "~1"], cwd=maze_report.ROOT,
+                            capture_output=True, text=True).stdout.strip()
+    write_run(src, "square_a", "husd", 0, clustered(seed=0))
+    write_run(src, "square_a", "husd", 1, clustered(seed=1), commit=before)
+    write_run(src, "square_a", "cic", 0, clustered(seed=2), commit=None)  # no config.json: cannot be shown current
+    with pytest.raises(ValueError, match=r"2 run\(s\) .* before the straight-through action clamp"):
+        maze_report.report(src, tmp_path / "out")
+    assert not (tmp_path / "out").exists()  # nothing written
+    summary = maze_report.report(src, tmp_path / "out", allow_stale=True)
+    assert summary["stale_runs"] == ["square_a/cic/seed0", "square_a/husd/seed1"]
+    assert "**Stale: 2 of 3 runs" in (tmp_path / "out" / "tables.md").read_text()
+    assert not maze_report.trained_before_core_fix(maze_report.CORE_FIX) and maze_report.trained_before_core_fix(before)
 
 
 def test_replace_atomically_keeps_the_old_file_when_a_write_fails(tmp_path):
