@@ -52,6 +52,7 @@ SCRIPTS = {"husd": "husd_ddpg.py", "cic": "cic_ddpg.py", "moss": "moss_ddpg.py",
            "apt": "apt_ddpg.py"}
 NAMES = {"husd": "HUSD", "cic": "CIC", "moss": "MOSS", "becl": "BeCL", "apt": "APT"}  # as the papers write them
 MAZES = ("square_a", "square_tree")
+SKILLS30 = ("husd", "cic", "moss")  # the methods of the 30-skill runs (paper Fig. 4: HUSD and CIC; MOSS added)
 LAMBDAS = (0, 10, 100, 1000, 10000, 100000)
 DEFAULT_LAMBDA = 15  # husd_ddpg.py's default: the `husd` run, shown in the ablation beside the paper's values
 PAPER_FRAMES = 125_000
@@ -100,9 +101,10 @@ def study_runs(seeds: list[int], parts: tuple[str, ...] = PARTS) -> list[Run]:
             runs += [Run("square_a", f"husd_lambda{lam}", seed, ("--mmd-lambda", str(lam)))
                      for lam in LAMBDAS if lam != DEFAULT_LAMBDA]
         if "tree30" in parts:
-            runs += [Run("square_tree", f"{m}_30skills", seed, ("--skill-dim", "30")) for m in ("husd", "cic")]
+            runs += [Run("square_tree", f"{m}_30skills", seed, ("--skill-dim", "60" if m == "moss" else "30"))
+                     for m in SKILLS30]  # MOSS: two halves of 30 one-hot skills
         if "batch256" in parts:  # does the shared maze batch (128) decide the comparison? (CIC collapsed once)
-            runs += [Run("square_a", f"{m}_batch256", seed, ("--batch-size", "256")) for m in ("husd", "cic")]
+            runs += [Run("square_a", f"{m}_batch256", seed, ("--batch-size", "256")) for m in SCRIPTS]
         if "large_lambda" in parts:
             runs += [Run("square_a", method, seed, flags) for method, flags, _ in LARGE_LAMBDA]
     return runs
@@ -619,7 +621,7 @@ def report(src: Path, out: Path, figure_seed: int = 0, allow_stale: bool = False
         summary["per_seed"][f"{maze}/{method}"] = metrics
         summary["aggregate"][f"{maze}/{method}"] = agg
     for maze in MAZES:
-        for K, suffix, methods in ((10, "", list(SCRIPTS)), (30, "_30skills", ["husd", "cic"])):
+        for K, suffix, methods in ((10, "", list(SCRIPTS)), (30, "_30skills", list(SKILLS30))):
             rows = {m + suffix: summary["aggregate"][f"{maze}/{m}{suffix}"] for m in methods
                     if f"{maze}/{m}{suffix}" in summary["aggregate"]}
             if not rows:
@@ -641,7 +643,7 @@ def report(src: Path, out: Path, figure_seed: int = 0, allow_stale: bool = False
     if lam_rows:
         lines += table("HUSD's lambda on square_a", lam_rows)
         lines += places_table()
-    batch_rows = {f"{m}, batch {b}": summary["aggregate"][key] for m in ("husd", "cic") for b, key in
+    batch_rows = {f"{m}, batch {b}": summary["aggregate"][key] for m in SCRIPTS for b, key in
                   ((128, f"square_a/{m}"), (256, f"square_a/{m}_batch256")) if key in summary["aggregate"]}
     if any("256" in k for k in batch_rows):
         lines += table("Batch size on square_a (the scripts' default is 128)", batch_rows)
@@ -658,7 +660,7 @@ def report(src: Path, out: Path, figure_seed: int = 0, allow_stale: bool = False
     figure([(f"{NAMES[m]}, {maze}", maze, seed_data(maze, m)) for maze in MAZES for m in SCRIPTS], len(SCRIPTS),
            out / "figure_methods.png", figure_seed)
     figure([(f"{NAMES[m]}, 30 skills", "square_tree", seed_data("square_tree", f"{m}_30skills"))
-            for m in ("husd", "cic")], 2, out / "figure_30skills.png", figure_seed)
+            for m in SKILLS30], len(SKILLS30), out / "figure_30skills.png", figure_seed)
     figure([(f"lambda = {lam:g}", "square_a", seed_data("square_a", "husd" if lam == DEFAULT_LAMBDA
                                                          else f"husd_lambda{lam}")) for lam in LAMBDAS],
            len(LAMBDAS), out / "figure_lambda.png", figure_seed)  # the paper's six values

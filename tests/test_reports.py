@@ -279,11 +279,13 @@ def test_report_errors(tmp_path):
 
 def test_study_grid():
     runs = maze_report.study_runs([0, 1, 2])
-    assert len(runs) == 3 * (10 + 6 + 2 + 2)  # 5 methods x 2 mazes; the default lambda (15) is not one of the six
+    # 5 methods x 2 mazes, 6 lambdas (the default, 15, is the husd run), 3 with 30 skills, 5 at batch 256
+    assert len(runs) == 3 * (10 + 6 + 3 + 5)
+    assert next(r for r in runs if r.method == "moss_30skills").flags == ("--skill-dim", "60")
     names = {(r.maze, r.method) for r in runs}
     assert ("square_a", "husd_lambda100000") in names and ("square_a", "husd_lambda10") in names
     assert ("square_tree", "cic_30skills") in names
-    assert [r.seed for r in runs[:20]] == [0] * 20  # seed 0 of every panel first
+    assert [r.seed for r in runs[:24]] == [0] * 24  # seed 0 of every panel first
     assert ("square_tree", "moss") in names and next(r for r in runs if r.method == "moss").script == "moss_ddpg.py"
     assert ("square_a", "cic_batch256") in names
     assert next(r for r in runs if r.method == "cic_batch256").flags == ("--batch-size", "256")
