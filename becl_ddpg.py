@@ -200,6 +200,12 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
     if bad or args.num_seed_frames < 0 or args.checkpoint_every < 0:
         bad = ", ".join(bad) or "--num-seed-frames / --checkpoint-every (>= 0)"
         raise ValueError(f"these flags must be positive integers: {bad}")
+    # the DDPG core's hidden x hidden layers (the actor's, two Q heads with gradients and Adam's two moments, their
+    # two targets): a lower bound of what the networks need, checked before anything is allocated
+    need, ram = 14 * 4 * args.hidden_dim**2, os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > ram:
+        raise ValueError(f"--hidden-dim {args.hidden_dim} needs at least {need / 2**30:,.0f} GiB for its networks, "
+                         f"more than this machine's {ram / 2**30:.0f} GiB of memory")
     if args.batch_size < 8:
         raise ValueError(f"--batch-size must be >= 8 for the contrastive loss, got {args.batch_size}")
     if not (0 < args.gamma <= 1 and 0 < args.critic_target_tau <= 1 and args.lr > 0 and args.stddev >= 0):

@@ -288,11 +288,19 @@ def test_missing_opengl_is_one_clear_error_before_training(monkeypatch):
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
-def test_impossible_allocation_is_a_one_line_error(script, tmp_path):
-    out = subprocess.run([sys.executable, str(ROOT / f"{script}.py"), "--hidden-dim", "99999999", "--run-dir",
-                          str(tmp_path / "r"), "--no-progress", "--num-train-frames", "10", "--threads", "1"],
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path)
+def test_networks_larger_than_memory_are_refused_before_allocating(script, tmp_path):
+    with pytest.raises(ValueError, match="--hidden-dim 99999999 needs at least .* GiB for its networks"):
+        run(script, tmp_path / "r", hidden_dim=99999999)
+    assert not (tmp_path / "r").exists()  # refused before the run folder is made
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("flags", [["--hidden-dim", "99999999"],  # refused by the size check
+                                   ["--num-train-frames", str(10**12), "--buffer-size", str(10**12)]])  # numpy fails
+def test_impossible_allocation_is_a_one_line_error(flags, tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / "cic_ddpg.py"), *flags, "--run-dir", str(tmp_path / "r"),
+                          "--no-progress", "--threads", "1"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert out.returncode == 1
     lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: out of memory (") and "--hidden-dim" in lines[0], lines
+    assert len(lines) == 1 and lines[0].startswith("error: ") and ("GiB" in lines[0] or "out of memory" in lines[0])
     assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())  # nothing half-written
