@@ -14,6 +14,7 @@ from conftest import SCRIPTS, load, run
 import maze_env
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_maze_pretraining_end_to_end(script, tmp_path):
     res = run(script, tmp_path, env_id="square_a", num_train_frames=600, num_eval_trajectories=3)
@@ -34,6 +35,7 @@ def test_maze_pretraining_end_to_end(script, tmp_path):
     assert list(tmp_path.glob("events.out.tfevents.*"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_walker_finetune_from_snapshot_writes_eval_csv(script, walker_snapshots, tmp_path):
     snap = torch.load(walker_snapshots[script], weights_only=False)
@@ -49,6 +51,7 @@ def test_walker_finetune_from_snapshot_writes_eval_csv(script, walker_snapshots,
         assert float(score) == pytest.approx(float(ret) / 984, abs=1e-5)  # walker_stand's expert score
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_bad_snapshots_fail_fast_before_any_environment(script, walker_snapshots, tmp_path, monkeypatch):
     mod = load(script)
@@ -103,6 +106,7 @@ def params(path):
     return {f"{net}.{k}": v for net in ("actor", "critic") for k, v in snap[net].items()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     kw = {"env_id": "square_a", "num_train_frames": 1000, "num_eval_trajectories": 2, "seed": 3}
@@ -141,6 +145,7 @@ def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     assert run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)["frames"] == 1000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_nan_stops_the_run_and_keeps_the_checkpoint(script, tmp_path, monkeypatch):
     mod = load(script)
@@ -332,6 +337,7 @@ def test_replay_nstep_sampling_stays_inside_episodes_and_wraps(script):
     assert (b["discount"] == 0.125).all() and b["indep_skill"].shape == (500, 1)
 
 
+@pytest.mark.slow
 def test_husd_without_its_mmd_term_is_cic(tmp_path):
     """HUSD at lambda = 0 must reproduce CIC exactly (the maze study saw it at the full budget): the
     scripts differ by the MMD reward and by nothing that touches the computation or the random streams."""
@@ -433,6 +439,7 @@ def test_moss_reward_is_signed_particle_entropy_of_obs_against_next_obs():
     assert (r.squeeze(1).numpy()[control] <= 0).all() and (r.squeeze(1).numpy()[~control] >= 0).all()
 
 
+@pytest.mark.slow
 def test_moss_run_switches_to_the_control_half_mid_episode(tmp_path, monkeypatch):
     import moss_ddpg as M
 

@@ -31,6 +31,7 @@ def record_act(monkeypatch, mod):
     return log
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", ["husd_ddpg", "cic_ddpg", "becl_ddpg", "moss_ddpg"])
 def test_skill_sweep_keeps_the_candidate_with_the_best_reward(script, walker_snapshots, tmp_path, monkeypatch):
     """Rewards that depend on the acting skill only: the sweep must fix the skill whose steps scored best."""
@@ -69,6 +70,7 @@ def test_skill_sweep_keeps_the_candidate_with_the_best_reward(script, walker_sna
     assert all(np.allclose(z, candidates[best], atol=1e-7) for explore_, z in log if not explore_)  # evaluation too
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", ["apt_ddpg", "husd_ddpg"])
 def test_no_sweep_acts_randomly_for_the_seed_frames(script, walker_snapshots, tmp_path, monkeypatch):
     """APT (no skills) and the from-scratch control: uniformly random actions for num_seed_frames, the
@@ -96,6 +98,7 @@ def test_no_sweep_acts_randomly_for_the_seed_frames(script, walker_snapshots, tm
     assert min(updates) == 300 and len(updates) == 101  # steps 300, 302, ..., 500 (every second step)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_loading_a_snapshot_keeps_actor_and_critic_trunk_and_resets_the_heads(script, walker_snapshots, tmp_path,
                                                                               monkeypatch):
@@ -121,6 +124,7 @@ def test_loading_a_snapshot_keeps_actor_and_critic_trunk_and_resets_the_heads(sc
     assert all(torch.equal(seen["critic_target"][k], v) for k, v in seen["critic"].items())  # target = critic
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_snapshot_of_other_dimensions_is_refused(script, walker_snapshots, tmp_path):
     snap = torch.load(walker_snapshots[script], weights_only=False)
@@ -142,6 +146,7 @@ def test_control_flag_errors(kw, match, tmp_path):
         run("cic_ddpg", tmp_path, **kw)
 
 
+@pytest.mark.slow
 def test_from_scratch_control_is_the_same_run_from_every_script(tmp_path):
     """The control is URLB's ddpg row: no snapshot, no skill, exp_name ddpg; every script runs it identically."""
     csvs = set()
@@ -226,6 +231,7 @@ def test_urlb_pretraining_resumes_bit_for_bit(script, tmp_path, monkeypatch):
             assert all(torch.equal(a[part][k], b[part][k]) for k in a[part]), (frame, part)
 
 
+@pytest.mark.slow
 def test_becl_contrastive_steps_use_three_fresh_batches_and_the_agent_the_third(tmp_path, monkeypatch):
     mod = load("becl_ddpg")
     seen = []
@@ -259,6 +265,7 @@ def rendering_works() -> bool:
         return False
 
 
+@pytest.mark.slow
 def test_capture_video_run_writes_videos(tmp_path):
     if not rendering_works():
         pytest.skip("no offscreen OpenGL here (urlb_env.RenderingUnavailable)")

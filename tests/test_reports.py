@@ -198,6 +198,7 @@ def test_mmd_of_places_matches_enumeration_and_prefers_tight_spots():
     assert "| 0.27 |" in "\n".join(maze_report.places_table())
 
 
+@pytest.mark.slow
 def test_report_end_to_end(tmp_path):
     src, out = tmp_path / "src", tmp_path / "out"
     for s in (0, 1):
@@ -229,6 +230,7 @@ def test_report_end_to_end(tmp_path):
     assert agg["square_a/cic"]["coverage_all_0.5"][1] == pytest.approx(np.std(v, ddof=1) / math.sqrt(2))
 
 
+@pytest.mark.slow
 def test_runs_from_before_the_core_fix_are_refused_or_marked(tmp_path):
     src = tmp_path / "src"
     before = subprocess.run(["git", "rev-parse", maze_report.CORE_FIX + "~1"], cwd=maze_report.ROOT,
@@ -307,6 +309,7 @@ def test_study_grid():
     assert maze_report.resolved_config(extra[4])["stddev"] == 0.05
 
 
+@pytest.mark.slow
 def test_launch_skips_done_runs_and_records_failure(tmp_path):
     runs_dir, out = tmp_path / "runs", tmp_path / "out"
     tiny = ("--num-train-frames", "300", "--num-seed-frames", "100", "--batch-size", "32", "--hidden-dim", "16",
@@ -325,6 +328,7 @@ def test_launch_skips_done_runs_and_records_failure(tmp_path):
     assert not (runs_dir / "square_a" / "husd" / "seed0" / "failed.json").exists()
 
 
+@pytest.mark.slow
 def test_adopt_checks_the_settings_before_copying(tmp_path):
     made, runs_dir, out = tmp_path / "made", tmp_path / "runs", tmp_path / "out"
     tiny = ("--num-train-frames", "300", "--num-seed-frames", "100", "--batch-size", "32", "--hidden-dim", "16",
@@ -609,6 +613,7 @@ def test_local_launcher_runs_the_control_and_reports_a_failed_run(tmp_path):
     assert list(aggs) == ["ddpg"]
 
 
+@pytest.mark.slow
 def test_sweep_failed_pretraining_blocks_its_finetuning(tmp_path):
     a = sweep.Args(scripts=("apt_ddpg.py",), domains=("walker",), tasks=("walker_run",), seeds=(0,),
                    pretrain_frames=300, finetune_frames=300, script_args="--batch-size 2",
