@@ -311,3 +311,28 @@ def test_impossible_allocation_is_a_one_line_error(flags, tmp_path):
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and ("GiB" in lines[0] or "out of memory" in lines[0])
     assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())  # nothing half-written
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", ["husd_ddpg", "apt_ddpg", "moss_ddpg", "becl_ddpg"])
+def test_skill_pictures_from_a_snapshot(script, walker_snapshots, tmp_path):
+    import urlb_skills
+
+    if not rendering_works():
+        pytest.skip("no offscreen OpenGL here (urlb_env.RenderingUnavailable)")
+    res = urlb_skills.main(urlb_skills.Args(snapshot=str(walker_snapshots[script]), out=str(tmp_path), num_skills=3,
+                                            steps=20, columns=3, size=32))
+    assert Path(res["png"]).stat().st_size > 5_000 and Path(res["gif"]).stat().st_size > 5_000
+    assert res["frames"] == [0, 10, 20]
+    z = np.array(res["skills"])
+    if script == "apt_ddpg":
+        assert z.shape == (3, 0)
+    elif script == "becl_ddpg":
+        np.testing.assert_array_equal(z, np.eye(16)[:3])  # its first one-hot skills
+    elif script == "moss_ddpg":
+        assert (z[:, 16:] == 0).all() and (z[:, :16] > 0).all()  # explore halves
+    from PIL import Image
+
+    assert Image.open(res["gif"]).n_frames == 11  # every second of the 21 frames
+    with pytest.raises(FileNotFoundError, match="no snapshot"):
+        urlb_skills.main(urlb_skills.Args(snapshot=str(tmp_path / "nope.pt"), out=str(tmp_path)))
