@@ -25,6 +25,7 @@ import csv
 import json
 import math
 import sys
+import textwrap
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -256,9 +257,11 @@ def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> Non
         ax.set_yticks(range(len(methods)), methods if name == METRICS[0] else [""] * len(methods))
         ax.set_title(name)
         ax.set_xlabel("expert-normalised score")
-    if label:
-        fig.suptitle(label, fontsize=9)
-    fig.tight_layout()
+    caption = ("Point: the aggregate over runs (normalised by the expert score); bar: its 95% stratified-bootstrap "
+               "interval; colour: method.")
+    text = "\n".join(textwrap.wrap(" ".join(filter(None, [label, caption])), int(28 * len(METRICS))))
+    fig.suptitle(text, fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.06 * (text.count("\n") + 1) - 0.02))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -324,7 +327,7 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
     fig.legend(handles, names, loc="lower center", ncol=min(len(methods), 3), fontsize=8, frameon=False)
     caption = (f"Evaluation return / expert score ({expert_table} table) against finetuning frames; line: mean over "
                "seeds, band: ± standard error; colour: method.")
-    fig.suptitle("\n".join(filter(None, [label, caption])), fontsize=8)
+    fig.suptitle("\n".join(textwrap.wrap(" ".join(filter(None, [label, caption])), int(30 * cols))), fontsize=8)
     fig.tight_layout(rect=(0, 0.12 if len(methods) <= 3 else 0.18, 1, 0.93))
     fig.savefig(path, dpi=110)
     plt.close(fig)
