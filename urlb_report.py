@@ -248,20 +248,24 @@ def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> Non
     import matplotlib.pyplot as plt
 
     methods = sorted(aggs)
-    fig, axes = plt.subplots(1, len(METRICS), figsize=(3.2 * len(METRICS), 0.5 * len(methods) + 1.2), squeeze=False)
+    width = 3.2 * len(METRICS)
+    caption = ("Point: the aggregate over runs (normalised by the expert score); bar: its 95% stratified-bootstrap "
+               "interval; colour: method.")
+    text = "\n".join(textwrap.wrap(" ".join(filter(None, [label, caption])), int(width * 15)))
+    lines = text.count("\n") + 1
+    height = 0.5 * len(methods) + 1.3 + 0.18 * lines
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(width, height), squeeze=False)
     for ax, name in zip(axes[0], METRICS, strict=True):
         for i, m in enumerate(methods):
             p, lo, hi = aggs[m][name]
-            ax.barh(i, hi - lo, left=lo, height=0.6, alpha=0.6)
+            ax.barh(i, hi - lo, left=lo, height=0.6, alpha=0.6, color=f"C{i}")
             ax.plot([p, p], [i - 0.3, i + 0.3], color="black")
         ax.set_yticks(range(len(methods)), methods if name == METRICS[0] else [""] * len(methods))
-        ax.set_title(name)
+        ax.set_ylim(-0.6, len(methods) - 0.4)
+        ax.set_title(name, fontsize=10)
         ax.set_xlabel("expert-normalised score")
-    caption = ("Point: the aggregate over runs (normalised by the expert score); bar: its 95% stratified-bootstrap "
-               "interval; colour: method.")
-    text = "\n".join(textwrap.wrap(" ".join(filter(None, [label, caption])), int(28 * len(METRICS))))
     fig.suptitle(text, fontsize=8)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.06 * (text.count("\n") + 1) - 0.02))
+    fig.tight_layout(rect=(0, 0, 1, 1 - (0.18 * lines + 0.1) / height))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -308,7 +312,13 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
     methods = sorted({m for m, _ in curves})
     cols = min(4, len(tasks))
     rows = math.ceil(len(tasks) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows + 0.9), squeeze=False)
+    width = max(3.6 * cols, 7.0)
+    caption = (f"Evaluation return / expert score ({expert_table} table) against finetuning frames; line: mean over "
+               "seeds, band: ± standard error; colour: method.")
+    text = "\n".join(textwrap.wrap(" ".join(filter(None, [label, caption])), int(width * 15)))
+    lines, legend_rows = text.count("\n") + 1, math.ceil(len(methods) / 2)
+    height = 2.9 * rows + 0.18 * lines + 0.25 * legend_rows + 0.6
+    fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
     for k, t in enumerate(tasks):
         ax = axes[k // cols][k % cols]
         for i, m in enumerate(methods):
@@ -324,11 +334,9 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
     for k in range(len(tasks), rows * cols):
         axes[k // cols][k % cols].axis("off")
     handles, names = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=min(len(methods), 3), fontsize=8, frameon=False)
-    caption = (f"Evaluation return / expert score ({expert_table} table) against finetuning frames; line: mean over "
-               "seeds, band: ± standard error; colour: method.")
-    fig.suptitle("\n".join(textwrap.wrap(" ".join(filter(None, [label, caption])), int(30 * cols))), fontsize=8)
-    fig.tight_layout(rect=(0, 0.12 if len(methods) <= 3 else 0.18, 1, 0.93))
+    fig.legend(handles, names, loc="lower center", ncol=min(len(methods), 2), fontsize=8, frameon=False)
+    fig.suptitle(text, fontsize=8)
+    fig.tight_layout(rect=(0, (0.25 * legend_rows + 0.15) / height, 1, 1 - (0.18 * lines + 0.1) / height))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -339,7 +347,10 @@ def command(a: Args) -> str:
         parts += ["--labels", *(f'"{x}"' if " " in x else x for x in a.labels)]
     if a.tasks:
         parts += ["--tasks", *a.tasks]
-    return " ".join([*parts, "--out", a.out])
+    parts += ["--out", a.out]
+    if a.label:
+        parts += ["--label", f'"{a.label}"']
+    return " ".join(parts)
 
 
 def roots(a: Args) -> tuple[str, ...]:
