@@ -578,19 +578,32 @@ def test_sweep_finetune_stage_needs_snapshots(tmp_path):
 
 @pytest.mark.slow
 def test_tiny_sweep_through_submitit_then_report(tmp_path):
-    """Pretraining then finetuning of one script on walker, 2 seeds, through submitit's debug executor;
-    a second submission skips everything; urlb_report aggregates the result."""
-    tiny = ("--hidden-dim 16 --batch-size 32 --num-seed-frames 100 --eval-every-frames 100000 "
+    """The study's whole path on a tiny budget: pretraining then finetuning of one script and the from-scratch
+    control on walker, 2 seeds, through submitit's debug executor; a second submission skips everything;
+    urlb_report aggregates and draws the curves; urlb_skills pictures a snapshot (where OpenGL works)."""
+    import urlb_env
+    import urlb_skills
+
+    tiny = ("--hidden-dim 16 --batch-size 32 --num-seed-frames 100 --eval-every-frames 150 "
             "--num-eval-episodes 1 --buffer-size 2000 --num-sweep-skills 2 --sweep-steps-per-skill 50")
-    a = sweep.Args(scripts=("cic_ddpg.py",), domains=("walker",), tasks=("walker_run",), seeds=(0, 1),
+    a = sweep.Args(scripts=("cic_ddpg.py", "ddpg"), domains=("walker",), tasks=("walker_run",), seeds=(0, 1),
                    pretrain_frames=300, finetune_frames=300, script_args=tiny, runs_dir=str(tmp_path / "runs"),
                    launcher="debug", threads=1, checkpoint_every=0)
     status = sweep.main(a)
-    assert set(status.values()) == {"done"} and len(status) == 4
-    assert (tmp_path / "runs" / "pretrain" / "walker" / "cic_ddpg" / "seed1" / "snapshot_300.pt").exists()
+    assert set(status.values()) == {"done"} and len(status) == 6
+    snapshot = tmp_path / "runs" / "pretrain" / "walker" / "cic_ddpg" / "seed1" / "snapshot_300.pt"
+    assert snapshot.exists()
     assert set(sweep.main(a).values()) == {"complete"}
     aggs = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=100))
-    assert list(aggs) == ["cic_ddpg"]
+    assert list(aggs) == ["cic_ddpg", "ddpg"]
+    curves = (tmp_path / "out" / "curves.md").read_text()
+    assert "| 150 | " in curves and "| 300 | " in curves and (tmp_path / "out" / "curves.png").stat().st_size > 10_000
+    try:
+        res = urlb_skills.main(urlb_skills.Args(snapshot=str(snapshot), out=str(tmp_path / "out"), num_skills=2,
+                                                steps=10, columns=2, size=32))
+    except urlb_env.RenderingUnavailable:
+        return
+    assert Path(res["png"]).name == "skills_cic_ddpg.png"
 
 
 @pytest.mark.slow
