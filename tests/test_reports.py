@@ -526,6 +526,7 @@ def test_urlb_report_errors(tmp_path):
 def test_paper_reference_table():
     assert urlb_report.PAPER_TABLE4["husd_ddpg"]["walker_flip"] == (625.0, 25.0)
     assert urlb_report.PAPER_TABLE4["cic_ddpg"]["jaco_reach_top_right"] == (159.0, 8.0)
+    assert urlb_report.PAPER_TABLE4["moss_ddpg"]["walker_flip"] == (772.0, 35.0)  # MOSS's row, under its exp_name
     assert set(urlb_report.PAPER_AGGREGATES) == {"husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg"}
 
 
