@@ -409,9 +409,14 @@ def sample_skill(args: Args, rng: np.random.Generator, control: bool = False) ->
     return np.concatenate([zero, part] if control else [part, zero])
 
 
+def part_steps(args: Args, episode_steps: int) -> int:
+    """Steps of one part of an episode: T // partitions (MOSS), at least 1."""
+    return max(1, int(episode_steps // args.partitions))
+
+
 def is_control(args: Args, t: int, episode_steps: int) -> bool:
-    """Step t of an episode is in the control mode: the odd parts of length T // partitions (MOSS)."""
-    return bool(t // max(1, int(episode_steps // args.partitions)) % 2)
+    """Step t of an episode is in the control mode: the odd parts (MOSS)."""
+    return bool(t // part_steps(args, episode_steps) % 2)
 
 
 def control_rows(skill: torch.Tensor) -> torch.Tensor:
@@ -792,7 +797,7 @@ def main(args: Args) -> dict:
     intrinsic = args.mode == "pretrain"
     sweep_len = len(candidates) * args.sweep_steps_per_skill
     episode_steps = env.unwrapped.max_episode_steps
-    part_len = max(1, int(episode_steps // args.partitions))  # a new skill at every switch of mode
+    part_len = part_steps(args, episode_steps)  # a new skill at every switch of mode
     bar = tqdm(total=args.num_train_frames, initial=step, disable=not args.progress, desc=args.run_name,
                dynamic_ncols=True)
     start_time, start_step = time.time(), step

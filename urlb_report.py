@@ -241,6 +241,12 @@ def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: 
     return lines
 
 
+def caption_text(label: str, caption: str, width_in: float) -> tuple[str, int]:
+    """The label and caption wrapped to a figure `width_in` inches wide at font size 8, and its number of lines."""
+    text = "\n".join(textwrap.wrap(" ".join(filter(None, [label, caption])), int(width_in * 15)))
+    return text, text.count("\n") + 1
+
+
 def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> None:
     import matplotlib
 
@@ -251,8 +257,7 @@ def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> Non
     width = 3.2 * len(METRICS)
     caption = ("Point: the aggregate over runs (normalised by the expert score); bar: its 95% stratified-bootstrap "
                "interval; colour: method.")
-    text = "\n".join(textwrap.wrap(" ".join(filter(None, [label, caption])), int(width * 15)))
-    lines = text.count("\n") + 1
+    text, lines = caption_text(label, caption, width)
     height = 0.5 * len(methods) + 1.3 + 0.18 * lines
     fig, axes = plt.subplots(1, len(METRICS), figsize=(width, height), squeeze=False)
     for ax, name in zip(axes[0], METRICS, strict=True):
@@ -315,8 +320,8 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
     width = max(3.6 * cols, 7.0)
     caption = (f"Evaluation return / expert score ({expert_table} table) against finetuning frames; line: mean over "
                "seeds, band: ± standard error; colour: method.")
-    text = "\n".join(textwrap.wrap(" ".join(filter(None, [label, caption])), int(width * 15)))
-    lines, legend_rows = text.count("\n") + 1, math.ceil(len(methods) / 2)
+    text, lines = caption_text(label, caption, width)
+    legend_rows = math.ceil(len(methods) / 2)
     height = 2.9 * rows + 0.18 * lines + 0.25 * legend_rows + 0.6
     fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
     for k, t in enumerate(tasks):

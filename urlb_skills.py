@@ -75,25 +75,19 @@ def skills_of(mod, args, n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 @torch.no_grad()
-def rollouts(mod, args, agent, skills: np.ndarray, env, steps: int, keep: set[int], seed: int):
-    """Frames (len(skills), len(keep) sorted, H, W, 3) at the kept steps, and every frame for the GIF."""
-    strip, movie = [], []
+def rollouts(mod, args, agent, skills: np.ndarray, env, steps: int, seed: int) -> np.ndarray:
+    """(len(skills), steps + 1, H, W, 3) frames of each skill's deterministic rollout."""
+    movie = []
     T = env.max_episode_steps
     for i, z in enumerate(skills):
         obs, _ = env.reset(seed=seed + i)
-        kept, frames = [], []
-        for t in range(steps + 1):
-            frame = env.render()
-            frames.append(frame)
-            if t in keep:
-                kept.append(frame)
-            if t == steps:
-                break
+        frames = [env.render()]
+        for t in range(steps):
             zt = np.roll(z, args.skill_dim // 2) if hasattr(mod, "is_control") and mod.is_control(args, t, T) else z
             obs, *_ = env.step(agent.act(obs, zt, None, explore_=False))
-        strip.append(kept)
+            frames.append(env.render())
         movie.append(frames)
-    return np.array(strip), np.array(movie)
+    return np.array(movie)
 
 
 def main(a: Args) -> dict:
@@ -106,7 +100,8 @@ def main(a: Args) -> dict:
     rng = np.random.default_rng(a.seed)
     skills = skills_of(mod, args, a.num_skills, rng)
     keep = sorted({int(round(x)) for x in np.linspace(0, a.steps, a.columns)})
-    strip, movie = rollouts(mod, args, agent, skills, env, a.steps, set(keep), a.seed)
+    movie = rollouts(mod, args, agent, skills, env, a.steps, a.seed)
+    strip = movie[:, keep]
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     name = snap["exp_name"]
