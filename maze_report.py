@@ -12,8 +12,8 @@ comparison?); 3 seeds (0, 1, 2) each, the paper's budget (2,500 episodes x 50 st
 its default maze settings. Each run is `runs/maze/<maze>/<method>/seed<k>/`; a finished run (done.json)
 is skipped, an interrupted one is resumed from its checkpoint, and a failed one (its exit code and log
 tail in failed.json) is skipped until `--retry-failed`. So the same command can be repeated after any
-interruption. `--seeds 0`, `--part core|tree30|lambda|batch256` or `--methods cic ...` launches a
-subset; the order is seed by seed so that the first seed of every panel finishes first.
+interruption. `--seeds 0`, `--part core|tree30|lambda|batch256`, `--mazes square_a` or
+`--methods cic ...` launches a subset; the order is seed by seed so that the first seed of every panel finishes first.
 
 Every number comes from the sampled trajectories (exploration noise on) that each run writes, copied to
 `results/maze/<maze>/<method>/seed<k>/trajectories.npz`:
@@ -692,6 +692,8 @@ def main(argv: list[str] | None = None) -> None:
                    help=f"parts of the study (default: {' '.join(PARTS)}; {' '.join(EXTRA_PARTS)} only when named)")
     p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
                    help="launch only these methods (e.g. cic husd_lambda0; default: all of the study's)")
+    p.add_argument("--mazes", choices=MAZES, nargs="+", default=list(MAZES),
+                   help="launch (or list with --status) only the runs on these mazes (default: both)")
     p.add_argument("--workers", type=int, default=2, help="runs at a time (1 torch thread each)")
     p.add_argument("--retry-failed", action="store_true", help="rerun runs that failed before")
     p.add_argument("--allow-stale", action="store_true",
@@ -713,7 +715,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"adopted {a.adopt[0]} as {run.rel} (settings checked)")
         return
     if a.status:
-        todo = study_runs(a.seeds, tuple(a.part))
+        todo = [r for r in study_runs(a.seeds, tuple(a.part)) if r.maze in a.mazes]
         states = [run_state(r, a.runs_dir) for r in todo]
         width = max(len(str(r.rel)) for r in todo) + 1
         for r, st in zip(todo, states, strict=True):
@@ -722,15 +724,15 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{n_done}/{len(todo)} runs done under {a.runs_dir}")
         return
     if a.launch:
-        todo = study_runs(a.seeds, tuple(a.part))
+        todo = [r for r in study_runs(a.seeds, tuple(a.part)) if r.maze in a.mazes]
         if a.methods is not None:
             known = sorted({r.method for r in study_runs([0], PARTS + EXTRA_PARTS)})
             unknown = sorted(set(a.methods) - set(known))
             if unknown:
                 p.error(f"unknown --methods {unknown}; the study's methods are {known}")
             todo = [r for r in todo if r.method in a.methods]
-            if not todo:
-                p.error(f"--methods {a.methods} has no runs in --part {a.part}")
+        if not todo:
+            p.error(f"no run of the study has --methods {a.methods}, --part {a.part} and --mazes {a.mazes}")
         with ThreadPoolExecutor(max_workers=a.workers) as pool:
             status = list(pool.map(lambda r: launch(r, a.runs_dir, a.out, a.retry_failed, extra), todo))
         failed = [str(r.rel) for r, s in zip(todo, status, strict=True) if s == "failed"]

@@ -393,7 +393,11 @@ def test_launch_methods_filter_rejects_unknown(tmp_path, capsys):
     with pytest.raises(SystemExit):
         maze_report.main(["--launch", "--methods", "cic_30skills", "--part", "lambda", "--runs-dir", str(tmp_path),
                           "--out", str(tmp_path)])
-    assert "has no runs" in capsys.readouterr().err
+    assert "no run of the study has --methods ['cic_30skills'], --part ['lambda']" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # the 30-skill runs are all on square_tree
+        maze_report.main(["--launch", "--part", "tree30", "--mazes", "square_a", "--runs-dir", str(tmp_path),
+                          "--out", str(tmp_path)])
+    assert "--mazes ['square_a']" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------------------------------------
