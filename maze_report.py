@@ -208,7 +208,7 @@ def resolved_config(run: Run, extra: tuple[str, ...] = ()) -> dict:
 
 
 def adopt(src: Path, rel: str, runs_dir: Path, out_dir: Path, extra: tuple[str, ...] = ()) -> Run:
-    """Take a finished run made elsewhere (e.g. by husd_maze_choices.py) as the study's run `rel`
+    """Take a finished run made elsewhere (e.g. by a plain `python husd_ddpg.py`) as the study's run `rel`
     (<maze>/<method>/seed<k>), after checking that its config.json holds exactly the settings the study
     would have used: the runs are deterministic, so training again would give the same trajectories."""
     rel = rel.rstrip("/")
@@ -548,34 +548,96 @@ def table(title: str, rows: dict[str, dict]) -> list[str]:
 # ---------------------------------------------------------------------------------------------
 # Figures
 # ---------------------------------------------------------------------------------------------
-def figure(panels: list[tuple[str, str, dict | None]], ncols: int, path: Path, seed: int) -> None:
-    """One panel per (title, maze, trajectory data of seed `seed`), the paper's style."""
+CAPTION = ("Each colour is one skill: 20 trajectories of 50 steps sampled from it with exploration noise on. "
+           "Black dot: the start; black lines: walls.")
+
+
+def median_seed(metrics: dict[int, dict]) -> int:
+    """The seed whose all-state coverage (bin 0.5) is the median of its group: the shown seed is chosen by a
+    rule, not by eye (the lower middle one for an even count; equal coverages in seed order)."""
+    order = sorted(metrics, key=lambda s: (metrics[s]["coverage_all_0.5"], s))
+    return order[(len(order) - 1) // 2]
+
+
+def figure(panels: list[tuple[str | None, str, dict | None]], ncols: int, path: Path, caption: str) -> None:
+    """One panel per (title, maze, trajectory data or None for a run not done), the paper's style, with the
+    caption under the panels."""
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     nrows = math.ceil(len(panels) / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 3.4 * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.0 * ncols, 3.3 * nrows), squeeze=False, layout="constrained")
     for ax, (title, maze, data) in zip(axes.flat, panels, strict=False):
-        if data is None:
+        if data is None:  # a run not done; no title: an empty place in the grid
             ax.set_axis_off()
-            ax.set_title(f"{title}\n(seed {seed} not run)", fontsize=9)
+            ax.set_title(f"{title}\n(not run)" if title else "", fontsize=9)
             continue
         maze_env.plot_trajectories(data["positions"], data["skills"], maze, ax=ax)
         ax.set_title(title, fontsize=9)
     for ax in list(axes.flat)[len(panels):]:
         ax.set_axis_off()
-    fig.suptitle(f"seed {seed}, 20 sampled trajectories per skill (exploration noise on)", fontsize=10)
-    fig.tight_layout()
-    replace_atomically(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    fig.text(0.01, 0, textwrap.fill(caption, width=int(32 * ncols)), fontsize=8, va="top", ha="left")
+    replace_atomically(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png", bbox_inches="tight"))
     plt.close(fig)
+
+
+def study_figures(runs: dict, metrics: dict[str, dict[int, dict]], out: Path) -> dict[str, dict]:
+    """The paper's Figs. 2-4 and 8 at each group's median seed (figure_<name>.png) and with every seed
+    (figure_<name>_seeds.png, one row per seed). Returns {figure: {"caption", "shown": {panel: seed}}}."""
+    groups = {
+        "methods": ([(f"{NAMES[m]}, {maze}", maze, m) for maze in MAZES for m in SCRIPTS], len(SCRIPTS),
+                    "HUSD, CIC, MOSS, BeCL and APT on both mazes, 10 skills (the paper's Figs. 2-3; APT has no "
+                    "skills: its colours are 10 groups of 20 rollouts of its one policy)."),
+        "30skills": ([(f"{NAMES[m]}, 30 skills", "square_tree", f"{m}_30skills") for m in SKILLS30], len(SKILLS30),
+                     "30 skills on square_tree (the paper's Fig. 4)."),
+        "lambda": ([(f"lambda = {lam:g}" + (" (default)" if lam == DEFAULT_LAMBDA else ""), "square_a",
+                     "husd" if lam == DEFAULT_LAMBDA else f"husd_lambda{lam}") for lam in sorted({*LAMBDAS,
+                                                                                                 DEFAULT_LAMBDA})],
+                   4, "HUSD's lambda on square_a (the paper's Fig. 8 and the default, 15)."),
+    }
+    if any(("square_a", method) in runs for method, _, _ in LARGE_LAMBDA):
+        groups["large_lambda"] = ([(f"lambda = {lam:g}", "square_a", f"husd_lambda{lam}") for lam in (10000, 100000)]
+                                  + [(label.replace(", ", "\n", 1), "square_a", method)
+                                     for method, _, label in LARGE_LAMBDA], 4,
+                                  "Large lambdas and the probes of why they collapse, on square_a.")
+    shown_all = {}
+    for name, (panels, ncols, what) in groups.items():
+        shown, median_panels = {}, []
+        for title, maze, method in panels:
+            per_seed = runs.get((maze, method), {})
+            if not per_seed:
+                median_panels.append((title, maze, None))
+                continue
+            seed = median_seed(metrics[f"{maze}/{method}"])
+            shown[f"{maze}/{method}"] = seed
+            n = len(per_seed)
+            note = f"seed {seed}" + (f", median of {n}" if n > 1 else ", the only seed")
+            median_panels.append((f"{title}\n{note}", maze, per_seed[seed]))
+        caption = (f"{what} {CAPTION} Each panel shows the median seed of its runs by all-state coverage (bin 0.5), "
+                   f"named in its title; figure_{name}_seeds.png shows every seed.")
+        figure(median_panels, ncols, out / f"figure_{name}.png", caption)
+        seeds = sorted({s for _, maze, method in panels for s in runs.get((maze, method), {})})
+        seed_panels = []  # each row of the median figure becomes one row per seed
+        for row in range(0, len(panels), ncols):
+            for s in seeds:
+                chunk = [(f"{title}\nseed {s}", maze, runs.get((maze, method), {}).get(s))
+                         for title, maze, method in panels[row:row + ncols]]
+                seed_panels += chunk + [(None, "", None)] * (ncols - len(chunk))
+        if seeds:
+            figure(seed_panels, ncols, out / f"figure_{name}_seeds.png",
+                   f"{what} {CAPTION} One row per seed; 'not run': that seed of the run is not done.")
+        shown_all[name] = {"caption": caption, "shown": shown}
+    return shown_all
 
 
 # ---------------------------------------------------------------------------------------------
 # Report
 # ---------------------------------------------------------------------------------------------
-def report(src: Path, out: Path, figure_seed: int = 0, allow_stale: bool = False) -> dict:
+def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
     """Figures, tables.md and summary.json under `out` from the trajectory files under `src`. Runs trained
     before CORE_FIX are refused, or with `allow_stale` reported under a warning that names them."""
     runs = read_runs(src)
@@ -650,26 +712,11 @@ def report(src: Path, out: Path, figure_seed: int = 0, allow_stale: bool = False
     reduced = sorted(k for k, a in summary["aggregate"].items() if a.get("reduced_budget"))
     if reduced:
         lines += [f"Reduced budget (not the paper's {PAPER_FRAMES:,} frames): {', '.join(reduced)}.", ""]
-    replace_atomically(out / "tables.md", lambda tmp: tmp.write_text("\n".join(lines)))
+    summary["figures"] = study_figures(runs, summary["per_seed"], out)
+    lines += ["### Figures", ""] + [f"- `figure_{name}.png`: {f['caption']}" for name, f in summary["figures"].items()]
+    replace_atomically(out / "tables.md", lambda tmp: tmp.write_text("\n".join(lines) + "\n"))
     replace_atomically(out / "summary.json",
                        lambda tmp: tmp.write_text(json.dumps(summary, indent=2, default=float) + "\n"))
-
-    def seed_data(maze: str, method: str) -> dict | None:
-        return runs.get((maze, method), {}).get(figure_seed)
-
-    figure([(f"{NAMES[m]}, {maze}", maze, seed_data(maze, m)) for maze in MAZES for m in SCRIPTS], len(SCRIPTS),
-           out / "figure_methods.png", figure_seed)
-    figure([(f"{NAMES[m]}, 30 skills", "square_tree", seed_data("square_tree", f"{m}_30skills"))
-            for m in SKILLS30], len(SKILLS30), out / "figure_30skills.png", figure_seed)
-    figure([(f"lambda = {lam:g}", "square_a", seed_data("square_a", "husd" if lam == DEFAULT_LAMBDA
-                                                         else f"husd_lambda{lam}")) for lam in LAMBDAS],
-           len(LAMBDAS), out / "figure_lambda.png", figure_seed)  # the paper's six values
-    if any(seed_data("square_a", method) for method, _, _ in LARGE_LAMBDA):
-        panels = [(f"lambda = {lam:g}", "square_a", seed_data("square_a", f"husd_lambda{lam}"))
-                  for lam in (10000, 100000)]
-        panels += [(label.replace(", ", "\n", 1), "square_a", seed_data("square_a", method))
-                   for method, _, label in LARGE_LAMBDA]
-        figure(panels, len(panels), out / "figure_large_lambda.png", figure_seed)
     print("\n".join(lines))
     return summary
 

@@ -198,6 +198,21 @@ def test_mmd_of_places_matches_enumeration_and_prefers_tight_spots():
     assert "| 0.27 |" in "\n".join(maze_report.places_table())
 
 
+def mock_median(summary, method):
+    cov = {s: per["coverage_all_0.5"] for s, per in summary["per_seed"][f"square_a/{method}"].items()}
+    return min(cov, key=lambda s: (cov[s], s))  # two seeds: the lower one
+
+
+def test_median_seed_is_the_middle_coverage():
+    def m(*covs, seeds=None):
+        return {s: {"coverage_all_0.5": c} for s, c in zip(seeds or range(len(covs)), covs, strict=True)}
+
+    assert maze_report.median_seed(m(0.5, 0.9, 0.7)) == 2
+    assert maze_report.median_seed(m(0.1, 0.4, 0.3, 0.2)) == 3  # even count: the lower middle one (0.2)
+    assert maze_report.median_seed(m(0.4, 0.4, seeds=[7, 3])) == 3  # a tie goes to the lower seed
+    assert maze_report.median_seed(m(0.8, seeds=[5])) == 5
+
+
 @pytest.mark.slow
 def test_report_end_to_end(tmp_path):
     src, out = tmp_path / "src", tmp_path / "out"
@@ -220,8 +235,16 @@ def test_report_end_to_end(tmp_path):
     batch = text.split("### Batch size on square_a")[1]
     assert "| cic, batch 128 | 2 |" in batch and "| cic, batch 256 | 1 |" in batch
     assert "| husd, batch 128 | 2 |" in batch and "husd, batch 256" not in batch
-    for f in ("figure_methods.png", "figure_30skills.png", "figure_lambda.png", "summary.json"):
+    for f in ("figure_methods.png", "figure_30skills.png", "figure_lambda.png", "figure_methods_seeds.png",
+              "figure_lambda_seeds.png", "summary.json"):
         assert (out / f).stat().st_size > 0
+    # each panel shows the median seed of its group by coverage (the lower of two), and says so in the caption
+    shown = summary["figures"]["methods"]["shown"]
+    cov = {s: per["coverage_all_0.5"] for s, per in summary["per_seed"]["square_a/cic"].items()}
+    assert shown["square_a/cic"] == min(cov, key=lambda s: (cov[s], s))
+    assert summary["figures"]["lambda"]["shown"] == {"square_a/husd": shown["square_a/husd"],
+                                                      "square_a/husd_lambda100": mock_median(summary, "husd_lambda100")}
+    assert "median seed" in text and "`figure_30skills.png`: 30 skills on square_tree" in text
     assert (out / "square_a" / "husd" / "seed1" / "trajectories.npz").exists()  # copied beside the tables
     assert not [p for p in out.rglob("*") if ".tmp" in p.name]  # every temporary file was renamed into place
     # the standard error is that of the two seeds
