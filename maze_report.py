@@ -545,6 +545,32 @@ def table(title: str, rows: dict[str, dict]) -> list[str]:
     return [*lines, ""]
 
 
+HEADLINE = (("coverage_all_0.5", "coverage"), ("final_state_accuracy", "final-state acc."),
+            ("mi_final_nats", "I(final; z) nats"))
+
+
+def headline(agg: dict) -> list[str]:
+    """The study in one table: every method on both mazes, 10 skills, the scripts' default settings."""
+    methods = [*SCRIPTS, "random"]
+    if not any(f"{maze}/{m}" in agg for maze in MAZES for m in SCRIPTS):
+        return []
+    cols = [f"{maze}: {label}" if i == 0 else label for maze in MAZES for i, (_, label) in enumerate(HEADLINE)]
+    lines = ["### Headline: 10 skills, both mazes", "",
+             "Coverage: all sampled states, bins 0.5; final-state accuracy: 1-NN, chance 0.10; I(final; z): at "
+             "most ln 10 = 2.30 nats. Mean ± standard error over the seeds in the 'seeds' column (square_a, "
+             "square_tree).", "",
+             "| method | seeds | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
+    for m in methods:
+        cells, seeds = [], []
+        for maze in MAZES:
+            a = agg.get(f"{maze}/{m}")
+            seeds.append("-" if a is None else str(a["n"]))
+            cells += ["-" if a is None else fmt(a[key]) for key, _ in HEADLINE]
+        name = "uniform random actions" if m == "random" else NAMES[m]
+        lines.append(f"| {name} | {', '.join(seeds)} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 # ---------------------------------------------------------------------------------------------
 # Figures
 # ---------------------------------------------------------------------------------------------
@@ -674,6 +700,7 @@ def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
              "training time of a run, summed over its resumes (a run whose done.json lacks `time_s_this_process` "
              "was written by the scripts of 2026-12-12 or earlier and counts only its last process); runs shared "
              "the 2 cores with at least one other run, one thread each.", ""]
+    intro_end = len(lines)
     for (maze, method), seeds in sorted(runs.items()):
         metrics = {s: trajectory_metrics(d["positions"].astype(np.float64), maze, s) for s, d in seeds.items()}
         frames = sorted({d["meta"].get("frames") for d in seeds.values()}, key=str)
@@ -694,6 +721,7 @@ def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
             rows["random policy"] = {**aggregate(rnd), "frames": "-"}
             summary["aggregate"][f"{maze}/random{suffix}"] = rows["random policy"]
             lines += table(f"{maze}, {K} skills", rows)
+    lines[intro_end:intro_end] = headline(summary["aggregate"])
     lam_rows = {}
     for lam in sorted({*LAMBDAS, DEFAULT_LAMBDA}):
         key = "square_a/husd" if lam == DEFAULT_LAMBDA else f"square_a/husd_lambda{lam}"

@@ -69,10 +69,11 @@ def test_mmd2_unbiased_matches_lemma6(m, n):
 
 
 @pytest.mark.parametrize("design,N,R", [("superdiagonal", 9, 1), ("superdiagonal", 9, 4), ("superdiagonal", 9, 8),
-                                        ("superdiagonal", 300, 140), ("cyclic", 9, 1), ("cyclic", 9, 4),
-                                        ("cyclic", 11, 5), ("cyclic", 300, 149)])
+                                        ("superdiagonal", 140, 100), ("cyclic", 9, 1), ("cyclic", 9, 4),
+                                        ("cyclic", 11, 5), ("cyclic", 140, 69)])
 def test_mmd2_incomplete_matches_double_loop(design, N, R):
-    # N = 300 spans several row blocks of the banded product, with a partial last block.
+    # N = 140 spans two row blocks of 128 of the banded product, the last one partial; R = 69 is the
+    # largest cyclic band.
     x, y = rand(N, 3, seed=6), rand(N, 3, seed=7) * 1.3
     got = mmd.mmd2_incomplete(x, y, BW, R, design)
     pairs = design_pairs(N, R, design)

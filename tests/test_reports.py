@@ -195,7 +195,6 @@ def test_mmd_of_places_matches_enumeration_and_prefers_tight_spots():
     spread = [maze_report.mmd_of_places(G, 0.27) for G in (1, 2, 4, 10)]
     assert tight == sorted(tight) and spread == sorted(spread)  # more spots: more MMD
     assert all(t > s for t, s in zip(tight[1:], spread[1:], strict=True))  # tighter spots: more MMD
-    assert "| 0.27 |" in "\n".join(maze_report.places_table())
 
 
 def mock_median(summary, method):
@@ -232,6 +231,11 @@ def test_report_end_to_end(tmp_path):
     text = (out / "tables.md").read_text()
     assert "### square_a, 10 skills" in text and "lambda = 15 (husd)" in text and "lambda = 100 " in text
     assert "Reduced budget" in text and "square_tree/husd_30skills" in text
+    assert "| 0.27 | " in text.split("### What the MMD term alone prefers")[1]  # the computed table, row by spread
+    head = text.split("### Headline: 10 skills, both mazes")[1].split("###")[0]
+    husd = agg["square_a/husd"]
+    assert (f"| HUSD | 2, - | {husd['coverage_all_0.5'][0]:.2f} ± {husd['coverage_all_0.5'][1]:.2f} | 1.00 ± 0.00 |"
+            in head) and "| MOSS | -, - | - |" in head  # seeds per maze; a method without runs shows dashes
     batch = text.split("### Batch size on square_a")[1]
     assert "| cic, batch 128 | 2 |" in batch and "| cic, batch 256 | 1 |" in batch
     assert "| husd, batch 128 | 2 |" in batch and "husd, batch 256" not in batch
