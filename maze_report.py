@@ -276,8 +276,30 @@ def replace_atomically(path: Path, write) -> None:
         tmp.unlink(missing_ok=True)
 
 
+SCALARS = ("charts/r_entropy", "charts/r_mmd", "charts/r_entropy_std", "charts/lambda_r_mmd_std", "charts/r_becl",
+           "charts/batch_reward", "charts/control_fraction", "losses/critic_loss", "losses/cpc_loss")
+"""The training curves a claim may cite, kept beside each committed run as scalars.csv (the TensorBoard
+events themselves stay in runs/)."""
+
+
+def training_scalars(run_dir: Path) -> str:
+    """CSV `tag,step,value` of the SCALARS a run logged (each logged every 1,000 updates), from its
+    TensorBoard events; a step logged twice (by a run that resumed) keeps its last value."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
+    acc.Reload()
+    rows = []
+    for tag in SCALARS:
+        if tag in acc.Tags()["scalars"]:
+            last = {e.step: e.value for e in acc.Scalars(tag)}
+            rows += [f"{tag},{step},{value:.6g}" for step, value in sorted(last.items())]
+    return "\n".join(["tag,step,value", *rows]) + "\n"
+
+
 def collect(run: Run, runs_dir: Path, out_dir: Path) -> None:
-    """Copy a finished run's trajectories, metrics, picture and config into the results tree."""
+    """Copy a finished run's trajectories, metrics, picture and config into the results tree, with its
+    training scalars (scalars.csv)."""
     src, dst = runs_dir / run.rel, out_dir / run.rel
     if src.resolve() == dst.resolve():
         return
@@ -285,6 +307,9 @@ def collect(run: Run, runs_dir: Path, out_dir: Path) -> None:
     for name in ("trajectories.npz", "metrics.json", "skills.png", "config.json", "done.json", "adopted_from.json"):
         if (src / name).exists():
             replace_atomically(dst / name, lambda tmp, name=name: shutil.copy2(src / name, tmp))
+    if any(src.glob("events.out.tfevents.*")):
+        csv_text = training_scalars(src)
+        replace_atomically(dst / "scalars.csv", lambda tmp: tmp.write_text(csv_text))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -336,6 +336,20 @@ def test_study_grid():
     assert maze_report.resolved_config(extra[4])["stddev"] == 0.05
 
 
+def test_training_scalars_keep_the_last_value_of_a_step_logged_twice(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    for values in ({1000: 0.5, 2000: 0.7}, {2000: 0.8, 3000: 0.9}):  # a run, then its resume from step 1000
+        w = SummaryWriter(str(tmp_path))
+        for step, v in values.items():
+            w.add_scalar("charts/r_mmd", v, step)
+            w.add_scalar("charts/not_kept", v, step)
+        w.close()
+    rows = maze_report.training_scalars(tmp_path).splitlines()
+    assert rows[0] == "tag,step,value"
+    assert rows[1:] == ["charts/r_mmd,1000,0.5", "charts/r_mmd,2000,0.8", "charts/r_mmd,3000,0.9"]
+
+
 @pytest.mark.slow
 def test_launch_skips_done_runs_and_records_failure(tmp_path):
     runs_dir, out = tmp_path / "runs", tmp_path / "out"
