@@ -10,7 +10,9 @@ stratified bootstrap gives 95% intervals of IQM, mean, median and optimality gap
 `OUT/aggregates.json` ({exp_name: {"IQM": [point, low, high], ...}}, normalised scores as fractions),
 `OUT/per_task.md` (Table 4 style: mean return +- standard error per task), `OUT/aggregates.png` (Fig. 1
 style), the learning curves `OUT/curves.png` and `OUT/curves.md` (normalised evaluation return against
-finetuning frames, mean +- standard error over seeds, one panel per task) and `OUT/report.md`, and prints
+finetuning frames, mean +- standard error over seeds, one panel per task), `OUT/per_task.png` (each
+task's final normalised return per method: every seed and the mean +- standard error) and `OUT/report.md`,
+and prints
 our aggregates beside the paper's. With --labels, the methods of each --runs folder are named
 "exp_name (label)", so that runs of two versions of the code can be set side by side.
 
@@ -346,6 +348,45 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
     plt.close(fig)
 
 
+def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str], path: Path, label: str,
+                  expert_table: str) -> None:
+    """One panel per task: each method's final normalised return, every seed a dot, mean ± standard error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = sorted(kept)
+    cols = min(4, len(tasks))
+    rows = math.ceil(len(tasks) / cols)
+    width = max(3.2 * cols, 7.0)
+    caption = (f"Final evaluation return / expert score ({expert_table} table) per task; small dots: seeds; "
+               "large dot and bar: mean ± standard error over seeds; colour: method.")
+    text, lines = caption_text(label, caption, width)
+    height = (0.35 * len(methods) + 1.0) * rows + 0.18 * lines + 0.3
+    fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
+    for k, t in enumerate(tasks):
+        ax = axes[k // cols][k % cols]
+        for i, m in enumerate(methods):
+            v = np.array([r.final_return for r in results if r.method == m and r.task == t and r.seed in kept[m]])
+            v = v / urlb_env.expert_score(t, expert_table)
+            ax.plot(v, np.full(len(v), i), "o", ms=3, color=f"C{i}", alpha=0.5)
+            se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
+            ax.errorbar(v.mean(), i, xerr=se, fmt="o", ms=6, color=f"C{i}", capsize=3)
+        ax.set_yticks(range(len(methods)), methods if k % cols == 0 else [""] * len(methods))
+        ax.set_ylim(-0.6, len(methods) - 0.4)
+        ax.set_xlim(0, 1.05)
+        ax.set_title(t, fontsize=10)
+        ax.set_xlabel("normalised return")
+        ax.grid(alpha=0.3, axis="x")
+    for k in range(len(tasks), rows * cols):
+        axes[k // cols][k % cols].axis("off")
+    fig.suptitle(text, fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 1 - (0.18 * lines + 0.1) / height))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def command(a: Args) -> str:
     parts = ["python urlb_report.py --runs", *roots(a)]
     if a.labels:
@@ -407,6 +448,7 @@ def main(a: Args) -> dict:
         *curves_table(curves, tasks)]))
     plot(aggs, out / "aggregates.png", a.label)
     plot_curves(curves, tasks, out / "curves.png", a.label, a.expert_table)
+    plot_per_task(results, kept, tasks, out / "per_task.png", a.label, a.expert_table)
     print("\n".join(lines))
     return aggs
 

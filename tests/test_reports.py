@@ -521,6 +521,7 @@ def test_urlb_learning_curves_labels_and_task_filter(tmp_path):
     assert row.endswith(f" | {x.mean(0)[1]:.3f} ± {se[1]:.3f} |")  # the columns: ddpg (a), then ddpg (b c)
     assert "walker_run" not in table and '--labels a "b c" --tasks walker_stand' in table
     assert (tmp_path / "o" / "curves.png").stat().st_size > 10_000
+    assert (tmp_path / "o" / "per_task.png").stat().st_size > 10_000
 
 
 def test_urlb_missing_runs_are_named_or_dropped(tmp_path):
