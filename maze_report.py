@@ -4,16 +4,17 @@
     python maze_report.py                   # rebuild figures and tables from the committed trajectories
     python maze_report.py --runs-from DIR   # ... from the trajectory files under DIR instead
 
-The study: HUSD, CIC, BeCL and APT on square_a and square_tree (10 skills; APT has no skills, its 10
-"skills" are 10 groups of 20 rollouts of the same policy), HUSD and CIC on square_tree with 30 skills,
-and HUSD's lambda in {0, 10, 1e2, 1e3, 1e4, 1e5} (the paper's values; the default, 15, is the `husd` run)
-on square_a, and HUSD and CIC at batch 256 on square_a (does the shared maze batch of 128 decide the
-comparison?); 3 seeds (0, 1, 2) each, the paper's budget (2,500 episodes x 50 steps), every script with
-its default maze settings. Each run is `runs/maze/<maze>/<method>/seed<k>/`; a finished run (done.json)
-is skipped, an interrupted one is resumed from its checkpoint, and a failed one (its exit code and log
-tail in failed.json) is skipped until `--retry-failed`. So the same command can be repeated after any
-interruption. `--seeds 0`, `--part core|tree30|lambda|batch256`, `--mazes square_a` or
-`--methods cic ...` launches a subset; the order is seed by seed so that the first seed of every panel finishes first.
+The study: HUSD, CIC, MOSS, BeCL and APT on square_a and square_tree (10 skills; APT has no skills, its 10
+"skills" are 10 groups of 20 rollouts of the same policy), HUSD, CIC and MOSS on square_tree with 30
+skills, HUSD's lambda in {0, 10, 1e2, 1e3, 1e4, 1e5} on square_a (the paper's values; the default, 15, is
+the `husd` run), all at one batch for every method (STUDY_BATCH), and the five methods on square_a at the
+other batch (`<method>_batch<b>`: does the batch decide the comparison?); 3 seeds (0, 1, 2) each, the
+paper's budget (2,500 episodes x 50 steps), every script's default maze settings otherwise. Each run is
+`runs/maze/<maze>/<method>/seed<k>/`; a finished run (done.json) is skipped, an interrupted one is resumed
+from its checkpoint, and a failed one (its exit code and log tail in failed.json) is skipped until
+`--retry-failed`. So the same command can be repeated after any interruption. `--seeds 0`,
+`--part core|tree30|lambda|batch`, `--mazes square_a` or `--methods cic ...` launches a subset; the order
+is seed by seed so that the first seed of every panel finishes first.
 
 Every number comes from the sampled trajectories (exploration noise on) that each run writes, copied to
 `results/maze/<maze>/<method>/seed<k>/trajectories.npz`:
@@ -59,7 +60,10 @@ PAPER_FRAMES = 125_000
 CORE_FIX = "63033203b57af9acc94f6ecb8ab12993134c9b35"
 """The straight-through action clamp: runs trained by an earlier commit are stale (a saturated action into a
 wall got no actor gradient there), and the report refuses them unless told to mark them (--allow-stale)."""
-PARTS = ("core", "tree30", "lambda", "batch256")
+SCRIPT_BATCH = 128  # the scripts' maze default (--batch-size): `python husd_ddpg.py` in about 10 minutes
+STUDY_BATCH = 128  # the batch of every run but the batch arm, the same for every method
+OTHER_BATCH = 256 if STUDY_BATCH == 128 else 128  # the batch arm (`--part batch`) on square_a
+PARTS = ("core", "tree30", "lambda", "batch")
 EXTRA_PARTS = ("large_lambda",)  # investigations: launched only when named (--part large_lambda)
 # Why the paper's large lambdas collapse on the maze (README, claim iii). Each probe keeps lambda's objective with
 # the whole reward x 15 / lambda (the critic then regresses rewards of the default's size) and changes one more
@@ -93,21 +97,33 @@ class Run:
 
 def study_runs(seeds: list[int], parts: tuple[str, ...] = PARTS) -> list[Run]:
     """Every run of the study, seed by seed (all panels of seed 0 first)."""
+    def batch(b: int) -> tuple[str, ...]:
+        return () if b == SCRIPT_BATCH else ("--batch-size", str(b))
+
     runs = []
     for seed in seeds:
         if "core" in parts:
-            runs += [Run(maze, method, seed) for maze in MAZES for method in SCRIPTS]
+            runs += [Run(maze, method, seed, batch(STUDY_BATCH)) for maze in MAZES for method in SCRIPTS]
         if "lambda" in parts:
-            runs += [Run("square_a", f"husd_lambda{lam}", seed, ("--mmd-lambda", str(lam)))
+            runs += [Run("square_a", f"husd_lambda{lam}", seed, ("--mmd-lambda", str(lam), *batch(STUDY_BATCH)))
                      for lam in LAMBDAS if lam != DEFAULT_LAMBDA]
-        if "tree30" in parts:
-            runs += [Run("square_tree", f"{m}_30skills", seed, ("--skill-dim", "60" if m == "moss" else "30"))
-                     for m in SKILLS30]  # MOSS: two halves of 30 one-hot skills
-        if "batch256" in parts:  # does the shared maze batch (128) decide the comparison? (CIC collapsed once)
-            runs += [Run("square_a", f"{m}_batch256", seed, ("--batch-size", "256")) for m in SCRIPTS]
+        if "tree30" in parts:  # MOSS: two halves of 30 one-hot skills
+            runs += [Run("square_tree", f"{m}_30skills", seed,
+                         ("--skill-dim", "60" if m == "moss" else "30", *batch(STUDY_BATCH))) for m in SKILLS30]
+        if "batch" in parts:  # does the batch decide the comparison?
+            runs += [Run("square_a", f"{m}_batch{OTHER_BATCH}", seed, batch(OTHER_BATCH)) for m in SCRIPTS]
         if "large_lambda" in parts:
             runs += [Run("square_a", method, seed, flags) for method, flags, _ in LARGE_LAMBDA]
     return runs
+
+
+def expected_batch(method: str) -> int | None:
+    """The batch size of the grid's runs named `method` (None: not a run of the grid)."""
+    for run in study_runs([0], PARTS + EXTRA_PARTS):
+        if run.method == method:
+            flags = run.flags
+            return int(flags[flags.index("--batch-size") + 1]) if "--batch-size" in flags else SCRIPT_BATCH
+    return None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -527,7 +543,8 @@ def read_runs(src: Path) -> dict[tuple[str, str], dict[int, dict]]:
         data["minutes"] = math.nan if time_s is None else time_s / 60  # None: a resume lost the earlier share
         cfg = path.parent / "config.json"
         try:
-            data["commit"] = json.loads(cfg.read_text()).get("git_commit") if cfg.exists() else None
+            config = json.loads(cfg.read_text()) if cfg.exists() else {}
+            data["commit"], data["batch_size"] = config.get("git_commit"), config.get("batch_size")
         except json.JSONDecodeError as e:
             raise ValueError(f"{cfg} is not valid JSON: {e}") from e
         if data["meta"].get("layout", maze) != maze:
@@ -580,7 +597,7 @@ def headline(agg: dict) -> list[str]:
     if not any(f"{maze}/{m}" in agg for maze in MAZES for m in SCRIPTS):
         return []
     cols = [f"{maze}: {label}" if i == 0 else label for maze in MAZES for i, (_, label) in enumerate(HEADLINE)]
-    lines = ["### Headline: 10 skills, both mazes", "",
+    lines = [f"### Headline: 10 skills, both mazes, batch {STUDY_BATCH}", "",
              "Coverage: all sampled states, bins 0.5; final-state accuracy: 1-NN, chance 0.10; I(final; z): at "
              "most ln 10 = 2.30 nats. Mean ± standard error over the seeds in the 'seeds' column (square_a, "
              "square_tree).", "",
@@ -700,6 +717,12 @@ def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
         raise ValueError(f"{len(stale)} run(s) under {src} were trained before the straight-through action clamp "
                          f"(commit {CORE_FIX[:7]}) or name no commit in config.json, e.g. {stale[0]}; retrain them "
                          "(python maze_report.py --launch) or pass --allow-stale to report them, marked")
+    wrong = [f"{maze}/{method}/seed{s} (batch {d['batch_size']}, the grid's is {expected_batch(method)})"
+             for (maze, method), seeds in sorted(runs.items()) for s, d in sorted(seeds.items())
+             if d["batch_size"] is not None and expected_batch(method) not in (None, d["batch_size"])]
+    if wrong:
+        raise ValueError(f"{len(wrong)} run(s) under {src} were trained at another batch than their place in the "
+                         f"study's grid (STUDY_BATCH = {STUDY_BATCH}): {', '.join(wrong)}; move them out or retrain")
     out.mkdir(parents=True, exist_ok=True)
     if src.resolve() != out.resolve():
         for (maze, method), seeds in runs.items():
@@ -722,9 +745,8 @@ def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
              f"states within {CORNER_TOL} of a vertical and a horizontal wall. MMD-Agg: largest "
              "per-bandwidth MMD^2 between (final state, skill) pairs and pairs with shuffled skills; "
              "'rejects' counts the seeds where the test rejects independence at level 0.05. Minutes: mean wall-clock "
-             "training time of a run, summed over its resumes (a run whose done.json lacks `time_s_this_process` "
-             "was written by the scripts of 2026-12-12 or earlier and counts only its last process); runs shared "
-             "the 2 cores with at least one other run, one thread each.", ""]
+             "training time of a run, summed over its resumes; runs shared the 2 cores with at least one other run, "
+             "one thread each.", ""]
     intro_end = len(lines)
     for (maze, method), seeds in sorted(runs.items()):
         metrics = {s: trajectory_metrics(d["positions"].astype(np.float64), maze, s) for s, d in seeds.items()}
@@ -759,9 +781,10 @@ def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
         lines += table("HUSD's lambda on square_a", lam_rows)
         lines += places_table()
     batch_rows = {f"{m}, batch {b}": summary["aggregate"][key] for m in SCRIPTS for b, key in
-                  ((128, f"square_a/{m}"), (256, f"square_a/{m}_batch256")) if key in summary["aggregate"]}
-    if any("256" in k for k in batch_rows):
-        lines += table("Batch size on square_a (the scripts' default is 128)", batch_rows)
+                  sorted([(STUDY_BATCH, f"square_a/{m}"), (OTHER_BATCH, f"square_a/{m}_batch{OTHER_BATCH}")])
+                  if key in summary["aggregate"]}
+    if any(f"batch {OTHER_BATCH}" in k for k in batch_rows):
+        lines += table(f"Batch size on square_a (the study's batch is {STUDY_BATCH})", batch_rows)
     reduced = sorted(k for k, a in summary["aggregate"].items() if a.get("reduced_budget"))
     if reduced:
         lines += [f"Reduced budget (not the paper's {PAPER_FRAMES:,} frames): {', '.join(reduced)}.", ""]

@@ -12,6 +12,7 @@ import pytest
 from scipy.special import logsumexp
 from scipy.stats import trim_mean
 
+import husd_ddpg
 import maze_env
 import maze_report
 import sweep
@@ -150,12 +151,13 @@ HEAD = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve()
                       text=True).stdout.strip()  # a commit after the core fix
 
 
-def write_run(root: Path, maze: str, method: str, seed: int, positions: np.ndarray, frames=125_000, commit=HEAD):
+def write_run(root: Path, maze: str, method: str, seed: int, positions: np.ndarray, frames=125_000, commit=HEAD,
+              batch=None):
     d = root / maze / method / f"seed{seed}"
     maze_env.save_trajectories(d / "trajectories.npz", positions, np.eye(positions.shape[0]), layout=maze,
                                frames=frames)
     if commit is not None:
-        (d / "config.json").write_text(json.dumps({"git_commit": commit}))
+        (d / "config.json").write_text(json.dumps({"git_commit": commit, "batch_size": batch}))
 
 
 def places_mmd_exact(G, K=10, sep=3.0, bandwidths=(0.1, 0.325, 0.55, 0.775, 1.0)):
@@ -219,7 +221,8 @@ def test_report_end_to_end(tmp_path):
         write_run(src, "square_a", "husd", s, clustered(seed=s))
         write_run(src, "square_a", "cic", s, maze_env.random_walk("square_a", 200, 50, seed=s).reshape(10, 20, 51, 2))
         write_run(src, "square_a", "husd_lambda100", s, clustered(seed=s + 5))
-    write_run(src, "square_a", "cic_batch256", 0, clustered(seed=9))
+    other = maze_report.OTHER_BATCH
+    write_run(src, "square_a", f"cic_batch{other}", 0, clustered(seed=9))
     write_run(src, "square_tree", "husd_30skills", 0, clustered(K=30, layout="square_tree"), frames=2000)
     summary = maze_report.report(src, out)
     assert summary["stale_runs"] == [] and "Stale" not in (out / "tables.md").read_text()
@@ -232,13 +235,14 @@ def test_report_end_to_end(tmp_path):
     assert "### square_a, 10 skills" in text and "lambda = 15 (husd)" in text and "lambda = 100 " in text
     assert "Reduced budget" in text and "square_tree/husd_30skills" in text
     assert "| 0.27 | " in text.split("### What the MMD term alone prefers")[1]  # the computed table, row by spread
-    head = text.split("### Headline: 10 skills, both mazes")[1].split("###")[0]
+    head = text.split(f"### Headline: 10 skills, both mazes, batch {maze_report.STUDY_BATCH}")[1].split("###")[0]
     husd = agg["square_a/husd"]
     assert (f"| HUSD | 2, - | {husd['coverage_all_0.5'][0]:.2f} ± {husd['coverage_all_0.5'][1]:.2f} | 1.00 ± 0.00 |"
             in head) and "| MOSS | -, - | - |" in head  # seeds per maze; a method without runs shows dashes
     batch = text.split("### Batch size on square_a")[1]
-    assert "| cic, batch 128 | 2 |" in batch and "| cic, batch 256 | 1 |" in batch
-    assert "| husd, batch 128 | 2 |" in batch and "husd, batch 256" not in batch
+    study = maze_report.STUDY_BATCH
+    assert f"| cic, batch {study} | 2 |" in batch and f"| cic, batch {other} | 1 |" in batch
+    assert f"| husd, batch {study} | 2 |" in batch and f"husd, batch {other}" not in batch
     for f in ("figure_methods.png", "figure_30skills.png", "figure_lambda.png", "figure_methods_seeds.png",
               "figure_lambda_seeds.png", "summary.json"):
         assert (out / f).stat().st_size > 0
@@ -272,6 +276,19 @@ def test_runs_from_before_the_core_fix_are_refused_or_marked(tmp_path):
     assert summary["stale_runs"] == ["square_a/cic/seed0", "square_a/husd/seed1"]
     assert "**Stale: 2 of 3 runs" in (tmp_path / "out" / "tables.md").read_text()
     assert not maze_report.trained_before_core_fix(maze_report.CORE_FIX) and maze_report.trained_before_core_fix(before)
+
+
+def test_runs_at_another_batch_than_their_place_in_the_grid_are_refused(tmp_path):
+    study, other = maze_report.STUDY_BATCH, maze_report.OTHER_BATCH
+    assert maze_report.expected_batch("cic") == study and maze_report.expected_batch(f"cic_batch{other}") == other
+    assert maze_report.expected_batch("husd_lambda100") == study and maze_report.expected_batch("dads") is None
+    src = tmp_path / "src"
+    write_run(src, "square_a", "cic", 0, clustered(seed=0), batch=study)
+    write_run(src, "square_a", f"cic_batch{other}", 0, clustered(seed=1), batch=other)
+    write_run(src, "square_tree", "moss", 1, clustered(seed=2, layout="square_tree"), batch=other)  # misfiled
+    with pytest.raises(ValueError, match=rf"1 run\(s\) .* another batch .* square_tree/moss/seed1 \(batch {other}"):
+        maze_report.report(src, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
 
 
 def test_replace_atomically_keeps_the_old_file_when_a_write_fails(tmp_path):
@@ -308,7 +325,7 @@ def test_report_errors(tmp_path):
 
 def test_study_grid():
     runs = maze_report.study_runs([0, 1, 2])
-    # 5 methods x 2 mazes, 6 lambdas (the default, 15, is the husd run), 3 with 30 skills, 5 at batch 256
+    # 5 methods x 2 mazes, 6 lambdas (the default, 15, is the husd run), 3 with 30 skills, 5 at the other batch
     assert len(runs) == 3 * (10 + 6 + 3 + 5)
     assert next(r for r in runs if r.method == "moss_30skills").flags == ("--skill-dim", "60")
     names = {(r.maze, r.method) for r in runs}
@@ -316,8 +333,14 @@ def test_study_grid():
     assert ("square_tree", "cic_30skills") in names
     assert [r.seed for r in runs[:24]] == [0] * 24  # seed 0 of every panel first
     assert ("square_tree", "moss") in names and next(r for r in runs if r.method == "moss").script == "moss_ddpg.py"
-    assert ("square_a", "cic_batch256") in names
-    assert next(r for r in runs if r.method == "cic_batch256").flags == ("--batch-size", "256")
+    study, other = maze_report.STUDY_BATCH, maze_report.OTHER_BATCH
+    assert {study, other} == {128, 256}
+    assert maze_report.SCRIPT_BATCH == husd_ddpg.resolve(husd_ddpg.Args())[0].batch_size  # the maze default
+    assert ("square_a", f"cic_batch{other}") in names
+    flags = {b: () if b == maze_report.SCRIPT_BATCH else ("--batch-size", str(b)) for b in (study, other)}
+    assert next(r for r in runs if r.method == f"cic_batch{other}").flags == flags[other]
+    assert next(r for r in runs if r.method == "cic").flags == flags[study]  # every study run at one batch
+    assert next(r for r in runs if r.method == "husd_lambda100").flags == ("--mmd-lambda", "100", *flags[study])
     assert {r.script for r in runs} == set(maze_report.SCRIPTS.values())
     # the large-lambda investigation is launched only when named; its reward scale is 15 / lambda
     assert not any("rescaled" in r.method for r in runs)
