@@ -1,4 +1,4 @@
-# docs and implementation details: README.md, section "apt_ddpg.py"
+# docs and implementation details: docs/apt.md
 """APT (Liu & Abbeel 2021; URLB's icm_apt) on DDPG: pretraining with the particle-entropy reward on the trunk
 of an ICM model, no skills; finetuning, evaluation. One self-contained file."""
 

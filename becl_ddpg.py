@@ -1,4 +1,4 @@
-# docs and implementation details: README.md, section "becl_ddpg.py"
+# docs and implementation details: docs/becl.md
 """BeCL (Behavior Contrastive Learning, Yang et al. 2023) on DDPG: pretraining with the reward exp(-loss_i) of a
 contrastive loss between states of the same skill, finetuning with skill selection, evaluation. One
 self-contained file."""

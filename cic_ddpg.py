@@ -1,4 +1,4 @@
-# docs and implementation details: README.md, section "cic_ddpg.py"
+# docs and implementation details: docs/cic.md
 """CIC (Contrastive Intrinsic Control, Laskin et al. 2022) on DDPG: pretraining with the particle-entropy
 reward on a CPC-trained representation, finetuning with skill selection, evaluation. One self-contained file."""
 

@@ -1,4 +1,4 @@
-# docs and implementation details: README.md, section "husd_ddpg.py"
+# docs and implementation details: docs/husd.md
 """HUSD (Hilbert Unsupervised Skill Discovery) on DDPG: pretraining with the intrinsic reward
 r = r_entropy + lambda * r_mmd, finetuning with skill selection, evaluation. One self-contained file."""
 

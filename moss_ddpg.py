@@ -1,4 +1,4 @@
-# docs and implementation details: README.md, section "moss_ddpg.py"
+# docs and implementation details: docs/moss.md
 """MOSS (A Mixture Of SurpriSes, Zhao et al. 2022) on DDPG: CIC's representation and particle entropy, with each
 episode cut into an explore part (maximise the entropy) and a control part (minimise it), each with its own half
 of the skill vector; finetuning with skill selection, evaluation. One self-contained file."""
