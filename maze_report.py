@@ -65,10 +65,11 @@ STUDY_BATCH = 128  # the batch of every run but the batch arm, the same for ever
 OTHER_BATCH = 256 if STUDY_BATCH == 128 else 128  # the batch arm (`--part batch`) on square_a
 PARTS = ("core", "tree30", "lambda", "batch")
 EXTRA_PARTS = ("large_lambda",)  # investigations: launched only when named (--part large_lambda)
-# Why the paper's large lambdas collapse on the maze (README, claim iii). Each probe keeps lambda's objective with
-# the whole reward x 15 / lambda (the critic then regresses rewards of the default's size) and changes one more
-# thing: the MMD on the raw position s' instead of the embedding g(s'), batch 256 (R = 127 instead of 63: a less
-# noisy MMD estimate), or exploration noise 0.05 instead of 0.2 (do walls have to hold a tight skill?).
+# Why the paper's large lambdas collapse on the maze (an investigation; no docs page cites it). Each probe keeps
+# lambda's objective with the whole reward x 15 / lambda (the critic then regresses rewards of the default's size)
+# and changes one more thing: the MMD on the raw position s' instead of the embedding g(s'), batch 256 (R = 127
+# instead of 63: a less noisy MMD estimate), or exploration noise 0.05 instead of 0.2 (do walls have to hold a
+# tight skill?).
 # (method, flags, label)
 LARGE_LAMBDA = tuple(
     (f"husd_lambda{lam}{tag}", ("--mmd-lambda", str(lam), "--intrinsic-reward-scale", str(DEFAULT_LAMBDA / lam),
@@ -592,7 +593,7 @@ HEADLINE = (("coverage_all_0.5", "coverage"), ("final_state_accuracy", "final-st
 
 
 def headline(agg: dict) -> list[str]:
-    """The study in one table: every method on both mazes, 10 skills, the scripts' default settings."""
+    """The study in one table: every method on both mazes, 10 skills, at the study's batch."""
     methods = [*SCRIPTS, "random"]
     if not any(f"{maze}/{m}" in agg for maze in MAZES for m in SCRIPTS):
         return []

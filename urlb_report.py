@@ -249,6 +249,18 @@ def caption_text(label: str, caption: str, width_in: float) -> tuple[str, int]:
     return text, text.count("\n") + 1
 
 
+def task_grid(n_tasks: int, panel_width: float) -> tuple[int, int, float]:
+    """(columns, rows, figure width in inches) of a figure with one panel per task, at most 4 a row."""
+    cols = min(4, n_tasks)
+    return cols, math.ceil(n_tasks / cols), max(panel_width * cols, 7.0)
+
+
+def hide_unused(axes, n_used: int) -> None:
+    """Blank the panels after the first `n_used` of a task grid."""
+    for ax in list(axes.flat)[n_used:]:
+        ax.axis("off")
+
+
 def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> None:
     import matplotlib
 
@@ -317,9 +329,7 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
     import matplotlib.pyplot as plt
 
     methods = sorted({m for m, _ in curves})
-    cols = min(4, len(tasks))
-    rows = math.ceil(len(tasks) / cols)
-    width = max(3.6 * cols, 7.0)
+    cols, rows, width = task_grid(len(tasks), 3.6)
     caption = (f"Evaluation return / expert score ({expert_table} table) against finetuning frames; line: mean over "
                "seeds, band: ± standard error; colour: method.")
     text, lines = caption_text(label, caption, width)
@@ -338,8 +348,7 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
         ax.set_ylabel("normalised return")
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
-    for k in range(len(tasks), rows * cols):
-        axes[k // cols][k % cols].axis("off")
+    hide_unused(axes, len(tasks))
     handles, names = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, names, loc="lower center", ncol=min(len(methods), 2), fontsize=8, frameon=False)
     fig.suptitle(text, fontsize=8)
@@ -357,9 +366,7 @@ def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: l
     import matplotlib.pyplot as plt
 
     methods = sorted(kept)
-    cols = min(4, len(tasks))
-    rows = math.ceil(len(tasks) / cols)
-    width = max(3.2 * cols, 7.0)
+    cols, rows, width = task_grid(len(tasks), 3.2)
     caption = (f"Final evaluation return / expert score ({expert_table} table) per task; small dots: seeds; "
                "large dot and bar: mean ± standard error over seeds; colour: method.")
     text, lines = caption_text(label, caption, width)
@@ -379,8 +386,7 @@ def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: l
         ax.set_title(t, fontsize=10)
         ax.set_xlabel("normalised return")
         ax.grid(alpha=0.3, axis="x")
-    for k in range(len(tasks), rows * cols):
-        axes[k // cols][k % cols].axis("off")
+    hide_unused(axes, len(tasks))
     fig.suptitle(text, fontsize=8)
     fig.tight_layout(rect=(0, 0, 1, 1 - (0.18 * lines + 0.1) / height))
     fig.savefig(path, dpi=110)
