@@ -129,7 +129,7 @@ class Args:
 
     # HUSD's disentanglement reward
     mmd_lambda: float = 15.0
-    """weight lambda of the MMD reward (chosen on square_a: README, "HUSD's maze choices")"""
+    """weight lambda of the MMD reward (the paper's values lie in [1e2, 1e4]; why 15: docs/husd.md, detail 8)"""
     intrinsic_reward_scale: float = 1.0
     """multiplies the whole pretraining reward r_entropy + lambda * r_mmd: the same objective, on another scale
     for the critic (1 = the paper's; the maze study's rescaled lambda runs use 15 / lambda)"""
