@@ -650,7 +650,8 @@ def test_sweep_finetune_stage_needs_snapshots(tmp_path):
 def test_tiny_sweep_through_submitit_then_report(tmp_path):
     """The study's whole path on a tiny budget: pretraining then finetuning of one script and the from-scratch
     control on walker, 2 seeds, through submitit's debug executor; a second submission skips everything;
-    urlb_report aggregates and draws the curves; urlb_skills pictures a snapshot (where OpenGL works)."""
+    urlb_report aggregates and draws the curves, per-task and aggregate figures; urlb_skills pictures a snapshot
+    (where OpenGL works)."""
     import urlb_env
     import urlb_skills
 
@@ -667,7 +668,9 @@ def test_tiny_sweep_through_submitit_then_report(tmp_path):
     aggs = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=100))
     assert list(aggs) == ["cic_ddpg", "ddpg"]
     curves = (tmp_path / "out" / "curves.md").read_text()
-    assert "| 150 | " in curves and "| 300 | " in curves and (tmp_path / "out" / "curves.png").stat().st_size > 10_000
+    assert "| 150 | " in curves and "| 300 | " in curves
+    for figure in ("curves.png", "per_task.png", "aggregates.png"):
+        assert (tmp_path / "out" / figure).stat().st_size > 10_000, figure
     try:
         res = urlb_skills.main(urlb_skills.Args(snapshot=str(snapshot), out=str(tmp_path / "out"), num_skills=2,
                                                 steps=10, columns=2, size=32))
