@@ -639,7 +639,17 @@ def figure(panels: list[tuple[str | None, str, dict | None]], ncols: int, path: 
     import matplotlib.pyplot as plt
 
     nrows = math.ceil(len(panels) / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.0 * ncols, 3.3 * nrows), squeeze=False, layout="constrained")
+
+    def aspect(maze: str) -> float:  # height / width of a maze's bounds; 1 for an empty place
+        if not maze:
+            return 1.0
+        (x0, x1), (y0, y1) = maze_env.get_layout(maze).bounds
+        return (y1 - y0) / (x1 - x0)
+
+    # each row as tall as its tallest maze needs (a wide maze's row is lower), plus room for the titles
+    heights = [max(aspect(maze) for _, maze, _ in panels[r * ncols:(r + 1) * ncols]) * 3.0 + 0.5 for r in range(nrows)]
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.0 * ncols, sum(heights)), squeeze=False, layout="constrained",
+                             gridspec_kw={"height_ratios": heights})
     for ax, (title, maze, data) in zip(axes.flat, panels, strict=False):
         if data is None:  # a run not done; no title: an empty place in the grid
             ax.set_axis_off()
