@@ -728,9 +728,12 @@ def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
         raise ValueError(f"{len(stale)} run(s) under {src} were trained before the straight-through action clamp "
                          f"(commit {CORE_FIX[:7]}) or name no commit in config.json, e.g. {stale[0]}; retrain them "
                          "(python maze_report.py --launch) or pass --allow-stale to report them, marked")
-    wrong = [f"{maze}/{method}/seed{s} (batch {d['batch_size']}, the grid's is {expected_batch(method)})"
-             for (maze, method), seeds in sorted(runs.items()) for s, d in sorted(seeds.items())
-             if d["batch_size"] is not None and expected_batch(method) not in (None, d["batch_size"])]
+    wrong = []
+    for (maze, method), seeds in sorted(runs.items()):
+        grid = expected_batch(method)
+        wrong += [f"{maze}/{method}/seed{s} (batch {d['batch_size']}, the grid's is {grid})"
+                  for s, d in sorted(seeds.items())
+                  if d["batch_size"] is not None and grid not in (None, d["batch_size"])]
     if wrong:
         raise ValueError(f"{len(wrong)} run(s) under {src} were trained at another batch than their place in the "
                          f"study's grid (STUDY_BATCH = {STUDY_BATCH}): {', '.join(wrong)}; move them out or retrain")
