@@ -684,6 +684,13 @@ def main(args: Args) -> dict:
 
     config = {**asdict(args), "versions": {"python": sys.version.split()[0], "torch": torch.__version__,
                                            "numpy": np.__version__}, "git_commit": git_commit()}
+    if checkpoint is not None and (run_dir / "config.json").exists():  # keep the commit that began the run
+        try:
+            began = json.loads((run_dir / "config.json").read_text())
+        except ValueError:  # unreadable: the first commit is unknown
+            began = {"git_commit": None}
+        config["resumed_at"] = [*began.get("resumed_at", []), {"frame": step, "git_commit": config["git_commit"]}]
+        config["git_commit"] = began.get("git_commit")
     (run_dir / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
     if args.track:
         import wandb

@@ -136,7 +136,13 @@ def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     ckpt["args"]["seed"] = seed
     del ckpt["args"]["stddev"]  # left at its default by this run, so the resume goes on
     torch.save(ckpt, path)
+    cfg_path = tmp_path / "split" / "config.json"
+    began = json.loads(cfg_path.read_text())
+    cfg_path.write_text(json.dumps({**began, "git_commit": "0" * 40}))  # as if begun at an earlier commit
     res = run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)
+    # config.json keeps the commit that began the run and lists the commit and frame of each resume
+    cfg = json.loads(cfg_path.read_text())
+    assert cfg["git_commit"] == "0" * 40 and cfg["resumed_at"] == [{"frame": 600, "git_commit": began["git_commit"]}]
     # the run's time adds the first process's share (up to its last checkpoint) to the resumed one's
     assert ckpt["elapsed_s"] > 0 and res["time_s"] == pytest.approx(ckpt["elapsed_s"] + res["time_s_this_process"])
     a, b = params(tmp_path / "full" / "snapshot_1000.pt"), params(tmp_path / "split" / "snapshot_1000.pt")
