@@ -709,6 +709,7 @@ def main(args: Args) -> dict:
     # State of the loop
     step, episode, next_ckpt = 0, 0, args.checkpoint_every or None
     elapsed_before = 0.0  # training seconds of earlier processes of this run (None: not recorded)
+    eval_s = 0.0  # of the run's seconds, those spent evaluating (None: not recorded by an earlier process)
     candidates = sweep_skills(args) if args.mode == "finetune" else np.zeros((0, args.skill_dim), np.float32)
     sweep_scores = np.zeros(len(candidates))
     chosen_skill = None
@@ -720,6 +721,7 @@ def main(args: Args) -> dict:
         gen.set_state(checkpoint["gen"])
         step, episode = checkpoint["step"], checkpoint["episode"]
         elapsed_before = checkpoint.get("elapsed_s")  # absent in checkpoints written before it was kept
+        eval_s = checkpoint.get("eval_s")
         sweep_scores = checkpoint["sweep_scores"]
         chosen_skill = checkpoint["chosen_skill"]
         next_ckpt = checkpoint["next_ckpt"]
@@ -778,10 +780,14 @@ def main(args: Args) -> dict:
                      "env_rng": env.unwrapped.rng_state(),
                      "eval_env_rng": None if eval_env is None else eval_env.unwrapped.rng_state(),
                      "sweep_scores": sweep_scores, "chosen_skill": chosen_skill,
-                     "elapsed_s": None if elapsed_before is None else elapsed_before + time.time() - start_time},
+                     "elapsed_s": None if elapsed_before is None else elapsed_before + time.time() - start_time,
+                     "eval_s": eval_s},
                     ckpt_path)
 
     def log_eval(frame: int) -> None:
+        nonlocal eval_s
+        t0 = time.time()
+
         def skill_fn():
             return chosen_skill if chosen_skill is not None else sample_skill(args, rng_eval)
 
@@ -792,6 +798,7 @@ def main(args: Args) -> dict:
         with eval_csv.open("a", newline="") as f:
             csv.writer(f).writerow([frame, f"{ret:.4f}", f"{score:.6f}"])
         bar.write(f"frame {frame}: eval return {ret:.1f} (normalised {score:.3f})")
+        eval_s = None if eval_s is None else eval_s + time.time() - t0
 
     # Evaluation uses its own random streams, so that evaluating never changes training
     rng_eval = np.random.default_rng(args.seed + 1)
@@ -884,7 +891,7 @@ def main(args: Args) -> dict:
     # time_s: the whole run across resumes (None if an earlier process did not record its share)
     this_process = time.time() - start_time
     result: dict = {"frames": step, "time_s": None if elapsed_before is None else elapsed_before + this_process,
-                    "time_s_this_process": this_process}
+                    "time_s_this_process": this_process, "eval_time_s": eval_s}
     if args.mode == "pretrain":
         save_snapshot(step)
     if args.is_maze:

@@ -218,12 +218,15 @@ def test_urlb_finetuning_resumes_bit_for_bit(script, walker_snapshots, tmp_path,
 def test_urlb_pretraining_resumes_bit_for_bit(script, tmp_path, monkeypatch):
     kw = {"env_id": "walker", "num_train_frames": 2000, "eval_every_frames": 1000, "num_eval_episodes": 1,
           "buffer_size": 5000, "snapshot_frames": (1000,)}
-    run(script, tmp_path / "full", **kw)
+    full = run(script, tmp_path / "full", **kw)
     real = crash_after(monkeypatch, 2500)  # after the checkpoint and evaluation at 1000
     with pytest.raises(KeyboardInterrupt):
         run(script, tmp_path / "split", checkpoint_every=1000, **kw)
     monkeypatch.setattr(urlb_env.URLBEnv, "step", real)
-    run(script, tmp_path / "split", checkpoint_every=1000, resume=True, **kw)
+    split = run(script, tmp_path / "split", checkpoint_every=1000, resume=True, **kw)
+    # done.json: the seconds spent in the evaluations (an episode of 1000 steps each) are a part of the run's
+    for res in (full, split):
+        assert 0 < res["eval_time_s"] < res["time_s"]
     assert (tmp_path / "split" / "eval.csv").read_text() == (tmp_path / "full" / "eval.csv").read_text()
     for frame in (1000, 2000):
         a, b = (torch.load(tmp_path / d / f"snapshot_{frame}.pt", weights_only=False) for d in ("full", "split"))
