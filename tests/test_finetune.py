@@ -224,7 +224,7 @@ def test_urlb_pretraining_resumes_bit_for_bit(script, tmp_path, monkeypatch):
         run(script, tmp_path / "split", checkpoint_every=1000, **kw)
     monkeypatch.setattr(urlb_env.URLBEnv, "step", real)
     split = run(script, tmp_path / "split", checkpoint_every=1000, resume=True, **kw)
-    # done.json: the seconds spent in the evaluations (an episode of 1000 steps each) are a part of the run's
+    # done.json: the evaluations (an episode of 1000 steps each) take some, not all, of the run's seconds
     for res in (full, split):
         assert 0 < res["eval_time_s"] < res["time_s"]
     assert (tmp_path / "split" / "eval.csv").read_text() == (tmp_path / "full" / "eval.csv").read_text()
