@@ -45,6 +45,7 @@ from scipy.special import logsumexp
 
 import maze_env
 import mmd
+from runlock import lock_is_live, release_lock, take_lock
 
 ROOT = Path(__file__).resolve().parent
 RUNS = ROOT / "runs" / "maze"
@@ -130,44 +131,6 @@ def expected_batch(method: str) -> int | None:
 # ---------------------------------------------------------------------------------------------
 # Launching
 # ---------------------------------------------------------------------------------------------
-def lock_is_live(lock: Path) -> bool:
-    """Whether the pid in `lock` names a running process (a missing, empty or garbled lock is not live)."""
-    try:
-        pid = int(lock.read_text().strip())
-    except (ValueError, FileNotFoundError):
-        return False
-    if pid <= 0:  # os.kill(0 or -1, ...) would address a whole process group
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True  # a live process of another user
-    return True
-
-
-def take_lock(run_dir: Path) -> bool:
-    """Claim a run folder for this process (`launch.lock` holds the pid); False if a live process holds it.
-
-    Two launchers started side by side (say `--seeds 0` and `--seeds 1`, or the same command twice) thus
-    never train the same run at once; a lock left by a killed launcher is taken over."""
-    lock = run_dir / "launch.lock"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    for _ in range(2):
-        try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            if lock_is_live(lock):
-                return False
-            lock.unlink(missing_ok=True)  # stale: its launcher died
-            continue
-        with os.fdopen(fd, "w") as f:
-            f.write(f"{os.getpid()}\n")
-        return True
-    return False
-
-
 def launch(run: Run, runs_dir: Path, out_dir: Path, retry_failed: bool, extra: tuple[str, ...]) -> str:
     """Run (or resume) one training run; returns 'done', 'skipped', 'busy' (another launcher has it) or 'failed'."""
     run_dir = runs_dir / run.rel
@@ -184,7 +147,7 @@ def launch(run: Run, runs_dir: Path, out_dir: Path, retry_failed: bool, extra: t
     try:
         return _train(run, runs_dir, out_dir, extra)
     finally:
-        (run_dir / "launch.lock").unlink(missing_ok=True)
+        release_lock(run_dir)
 
 
 def _train(run: Run, runs_dir: Path, out_dir: Path, extra: tuple[str, ...]) -> str:

@@ -11,7 +11,9 @@ from-scratch control `ddpg` finetunes every task x seed with no snapshot. A fine
 depends on its pretraining job: on SLURM through `--dependency=afterok`, locally it starts once that job
 has succeeded. A run that is complete (done.json, and for pretraining its final snapshot) is skipped;
 every other one is started with `--resume`, so an interrupted run continues from its checkpoint and the
-same command can be re-submitted after failures or a time limit.
+same command can be re-submitted after failures or a time limit. Locally, each run holds a lock file
+(`launch.lock`, runlock.py) while it trains: a second sweep over the same runs folder reports such a run
+"busy" and leaves it, and the finetuning runs that wait on it, to the sweep that has it.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from typing import Literal
 import tyro
 
 import urlb_env
+from runlock import LOCK, lock_is_live, release_lock, take_lock
 
 ROOT = Path(__file__).resolve().parent
 SCRIPTS = ("husd_ddpg.py", "cic_ddpg.py", "apt_ddpg.py", "becl_ddpg.py", "moss_ddpg.py")
@@ -187,16 +190,27 @@ class RunCommand:
     the finetuning jobs that need it); under the debug executor, which would open a debugger on an
     exception, the exit code is returned instead."""
 
-    def __init__(self, command: list[str], log: Path, raise_on_error: bool = True):
-        self.command, self.log, self.raise_on_error = command, log, raise_on_error
+    def __init__(self, command: list[str], log: Path, raise_on_error: bool = True, lock_dir: Path | None = None):
+        self.command, self.log, self.raise_on_error, self.lock_dir = command, log, raise_on_error, lock_dir
 
-    def __call__(self) -> int:
-        self.log.parent.mkdir(parents=True, exist_ok=True)
-        with self.log.open("a") as f:
-            rc = subprocess.run(self.command, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT).returncode
+    def __call__(self) -> int | str:
+        """The command's exit code, or BUSY (without running it) when another process holds `lock_dir`."""
+        if self.lock_dir is not None and not take_lock(self.lock_dir):
+            return BUSY
+        try:
+            self.log.parent.mkdir(parents=True, exist_ok=True)
+            with self.log.open("a") as f:
+                rc = subprocess.run(self.command, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT).returncode
+        finally:
+            if self.lock_dir is not None:
+                release_lock(self.lock_dir)
         if rc != 0 and self.raise_on_error:
             raise RuntimeError(f"exit code {rc} from {shlex.join(self.command)}; see {self.log}")
         return rc
+
+
+BUSY = "busy"
+"""a run another launcher on this machine is training (its `launch.lock` names a live process)"""
 
 
 def make_executor(a: Args, folder: Path):
@@ -213,7 +227,8 @@ def make_executor(a: Args, folder: Path):
 
 def submit(a: Args, jobs: list[Job]) -> dict[str, str]:
     """Submit the jobs that are not complete; returns {job name: final status} ('complete', 'done',
-    'failed', 'blocked' (its pretraining failed), or 'submitted' for SLURM, which returns at once)."""
+    'failed', 'blocked' (its pretraining failed), 'busy' (another launcher on this machine is training it,
+    or the pretraining it needs), or 'submitted' for SLURM, which returns at once)."""
     folder = Path(a.runs_dir) / "submitit"
     ex = make_executor(a, folder)
     by_name = {j.name: j for j in jobs}
@@ -240,23 +255,36 @@ def submit(a: Args, jobs: list[Job]) -> dict[str, str]:
                     rc, why = job.result(), ""
                 except Exception as e:  # the training command failed: report it, carry on with the rest
                     rc, why = -1, str(e).strip().splitlines()[-1]
-                by_name[name].status = "done" if rc == 0 else "failed"
-                print(f"done {name}" if rc == 0 else f"FAILED {name}: {why or f'exit code {rc}'}", flush=True)
+                if rc == BUSY:  # taken by another launcher between the check below and the job's start
+                    by_name[name].status = BUSY
+                    print(busy_message(by_name[name]), flush=True)
+                else:
+                    by_name[name].status = "done" if rc == 0 else "failed"
+                    print(f"done {name}" if rc == 0 else f"FAILED {name}: {why or f'exit code {rc}'}", flush=True)
                 del running[name]
         for j in todo:
             if j.status != "pending":
                 continue
             parent = by_name.get(j.depends_on) if j.depends_on else None
-            if parent is not None and parent.status in ("failed", "blocked"):
-                j.status = "blocked"
+            if parent is not None and parent.status in ("failed", "blocked", BUSY):
+                j.status = "blocked" if parent.status != BUSY else BUSY
             elif (parent is None or parent.status in ("done", "complete")) and len(running) < a.workers:
+                if lock_is_live(j.run_dir / LOCK):
+                    j.status = BUSY
+                    print(busy_message(j), flush=True)
+                    continue
                 print(f"start {j.name}", flush=True)
                 running[j.name] = ex.submit(RunCommand(j.command, j.run_dir.with_suffix(".log"),
-                                                       raise_on_error=a.launcher != "debug"))
+                                                       raise_on_error=a.launcher != "debug", lock_dir=j.run_dir))
                 j.status = "running"
         if not running and all(j.status != "pending" for j in todo):
             return {j.name: j.status for j in jobs}
         time.sleep(0.2 if a.launcher == "debug" else 2.0)
+
+
+def busy_message(j: Job) -> str:
+    return (f"busy {j.name}: another launcher is training it, so it and the runs that need it are left to that "
+            f"one (if none is, delete {j.run_dir / LOCK})")
 
 
 def main(a: Args) -> dict[str, str]:
@@ -275,6 +303,9 @@ def main(a: Args) -> dict[str, str]:
     bad = [n for n, s in status.items() if s in ("failed", "blocked")]
     if bad:
         print(f"failed or blocked: {bad}; see each run's .log beside its folder, then re-run the same command")
+    busy = [n for n, s in status.items() if s == BUSY]
+    if busy:
+        print(f"busy: {busy}; another launcher has them (or the runs they need): re-run once it has finished")
     return status
 
 

@@ -4,6 +4,7 @@ every error path) and sweep.py (the grid, skipping, dependencies, a tiny sweep t
 
 import json
 import math
+import os
 import subprocess
 from pathlib import Path
 
@@ -708,6 +709,37 @@ def test_sweep_failed_pretraining_blocks_its_finetuning(tmp_path):
     assert status == {"pretrain/walker/apt_ddpg/seed0": "failed", "finetune/walker_run/apt_ddpg/seed0": "blocked"}
     log = (tmp_path / "runs" / "pretrain" / "walker" / "apt_ddpg" / "seed0.log").read_text()
     assert "batch-size" in log
+
+
+def test_sweep_leaves_a_run_another_launcher_holds(tmp_path):
+    """A pretraining run whose launch.lock names a live process is 'busy' and not started, nor is the finetuning
+    that needs it; a job whose lock is taken after the sweep's check declines to run; a lock left by a dead
+    process is taken over, and released when the command ends."""
+    import sys
+
+    import runlock
+
+    a = sweep.Args(scripts=("apt_ddpg.py",), domains=("walker",), tasks=("walker_run",), seeds=(0,),
+                   pretrain_frames=300, finetune_frames=300, runs_dir=str(tmp_path / "runs"), launcher="debug")
+    held = sweep.pretrain_dir(a, "apt_ddpg.py", "walker", 0)
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        held.mkdir(parents=True)
+        (held / runlock.LOCK).write_text(f"{holder.pid}\n")
+        status = sweep.main(a)
+        assert status == {"pretrain/walker/apt_ddpg/seed0": "busy", "finetune/walker_run/apt_ddpg/seed0": "busy"}
+        assert not held.with_suffix(".log").exists() and (held / runlock.LOCK).read_text().strip() == str(holder.pid)
+        job = sweep.RunCommand([sys.executable, "-c", "raise SystemExit(3)"], tmp_path / "x.log", lock_dir=held)
+        assert job() == sweep.BUSY and not (tmp_path / "x.log").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    # now the holder is dead: its lock is stale
+    out = tmp_path / "pid.txt"
+    copy_lock = f"open({str(out)!r}, 'w').write(open({str(held / runlock.LOCK)!r}).read())"
+    job = sweep.RunCommand([sys.executable, "-c", copy_lock], tmp_path / "x.log", lock_dir=held)
+    assert job() == 0 and out.read_text().strip() == str(os.getpid())  # the lock was this process's while it ran
+    assert not (held / runlock.LOCK).exists()
 
 
 def test_sweep_slurm_submission_chains_dependencies(tmp_path, monkeypatch):
