@@ -140,8 +140,14 @@ def main(a: Args) -> dict:
         width = max(x.shape[1] for x in row_imgs)
         row_imgs = [np.pad(x, ((0, 0), (0, width - x.shape[1]), (0, 0))) for x in row_imgs]
         tiles.append(Image.fromarray(np.concatenate(row_imgs, 0)))
+    # one 64-colour palette for the whole clip (from its first, middle and last frames), no dithering: a
+    # per-frame palette with dithering makes the sky's texture flicker and the file ~2.7x larger
+    picks = [tiles[0], tiles[len(tiles) // 2], tiles[-1]]
+    sample = Image.fromarray(np.concatenate([np.asarray(x) for x in picks], 0))
+    palette = sample.quantize(colors=64, dither=Image.Dither.NONE)
+    tiles = [x.quantize(palette=palette, dither=Image.Dither.NONE) for x in tiles]
     gif = out / f"skills_{name}.gif"
-    tiles[0].save(gif, save_all=True, append_images=tiles[1:], duration=66, loop=0)
+    tiles[0].save(gif, save_all=True, append_images=tiles[1:], duration=66, loop=0, optimize=True)
     env.close()
     print(f"wrote {png} and {gif}")
     return {"png": str(png), "gif": str(gif), "skills": skills.tolist(), "frames": keep}
