@@ -141,7 +141,7 @@ def main(a: Args) -> dict:
         row_imgs = [np.pad(x, ((0, 0), (0, width - x.shape[1]), (0, 0))) for x in row_imgs]
         tiles.append(Image.fromarray(np.concatenate(row_imgs, 0)))
     # one 64-colour palette for the whole clip (from its first, middle and last frames), no dithering: a
-    # per-frame palette with dithering makes the sky's texture flicker and the file ~2.7x larger
+    # per-frame palette with dithering made HUSD's 8-skill walker GIF 3.3x larger (4.9 MB against 1.5 MB)
     picks = [tiles[0], tiles[len(tiles) // 2], tiles[-1]]
     sample = Image.fromarray(np.concatenate([np.asarray(x) for x in picks], 0))
     palette = sample.quantize(colors=64, dither=Image.Dither.NONE)
