@@ -45,7 +45,7 @@ from scipy.special import logsumexp
 
 import maze_env
 import mmd
-from runlock import lock_is_live, release_lock, take_lock
+from runlock import LOCK, lock_is_live, release_lock, take_lock
 
 ROOT = Path(__file__).resolve().parent
 RUNS = ROOT / "runs" / "maze"
@@ -141,7 +141,7 @@ def launch(run: Run, runs_dir: Path, out_dir: Path, retry_failed: bool, extra: t
     if failed.exists() and not retry_failed:
         return "failed"
     if not take_lock(run_dir):
-        print(f"busy {run.rel}: another launcher is training it (if none is, delete {run_dir / 'launch.lock'})",
+        print(f"busy {run.rel}: another launcher is training it (if none is, delete {run_dir / LOCK})",
               flush=True)
         return "busy"
     try:
@@ -229,7 +229,7 @@ def run_state(run: Run, runs_dir: Path) -> str:
         return "done"
     if (run_dir / "failed.json").exists():
         return "failed (see failed.json; --retry-failed reruns it)"
-    training = lock_is_live(run_dir / "launch.lock")
+    training = lock_is_live(run_dir / LOCK)
     ckpt = run_dir / "checkpoint.pt"
     where = ""
     if ckpt.exists():

@@ -29,7 +29,7 @@ from typing import Literal
 import tyro
 
 import urlb_env
-from runlock import LOCK, lock_is_live, release_lock, take_lock
+from runlock import LOCK, release_lock, take_lock
 
 ROOT = Path(__file__).resolve().parent
 SCRIPTS = ("husd_ddpg.py", "cic_ddpg.py", "apt_ddpg.py", "becl_ddpg.py", "moss_ddpg.py")
@@ -255,7 +255,7 @@ def submit(a: Args, jobs: list[Job]) -> dict[str, str]:
                     rc, why = job.result(), ""
                 except Exception as e:  # the training command failed: report it, carry on with the rest
                     rc, why = -1, str(e).strip().splitlines()[-1]
-                if rc == BUSY:  # taken by another launcher between the check below and the job's start
+                if rc == BUSY:  # another launcher holds its lock: the job declined to run
                     by_name[name].status = BUSY
                     print(busy_message(by_name[name]), flush=True)
                 else:
@@ -269,10 +269,6 @@ def submit(a: Args, jobs: list[Job]) -> dict[str, str]:
             if parent is not None and parent.status in ("failed", "blocked", BUSY):
                 j.status = "blocked" if parent.status != BUSY else BUSY
             elif (parent is None or parent.status in ("done", "complete")) and len(running) < a.workers:
-                if lock_is_live(j.run_dir / LOCK):
-                    j.status = BUSY
-                    print(busy_message(j), flush=True)
-                    continue
                 print(f"start {j.name}", flush=True)
                 running[j.name] = ex.submit(RunCommand(j.command, j.run_dir.with_suffix(".log"),
                                                        raise_on_error=a.launcher != "debug", lock_dir=j.run_dir))

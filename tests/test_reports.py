@@ -713,7 +713,7 @@ def test_sweep_failed_pretraining_blocks_its_finetuning(tmp_path):
 
 def test_sweep_leaves_a_run_another_launcher_holds(tmp_path):
     """A pretraining run whose launch.lock names a live process is 'busy' and not started, nor is the finetuning
-    that needs it; a job whose lock is taken after the sweep's check declines to run; a lock left by a dead
+    that needs it; a job whose lock another process holds declines to run; a lock left by a dead
     process is taken over, and released when the command ends."""
     import sys
 
