@@ -212,14 +212,17 @@ def aggregates(matrices: dict[str, np.ndarray], reps: int, seed: int) -> dict[st
                          metrics.aggregate_optimality_gap(x, 1.0)])
 
     # rliable's StratifiedBootstrap draws its indices from numpy's global generator (it ignores random_state),
-    # so the seed goes there, and the caller's global state is put back afterwards
+    # so the seed goes there, and the caller's global state is put back afterwards. Each method is seeded
+    # on its own, so its intervals do not change when other methods join the report.
     saved = np.random.get_state()  # noqa: NPY002 (rliable needs the legacy global generator)
-    np.random.seed(seed)  # noqa: NPY002
+    point, interval = {}, {}
     try:
-        with warnings.catch_warnings():  # arch (under rliable) deprecates the RandomState rliable passes it
-            warnings.simplefilter("ignore", FutureWarning)
-            point, interval = rly.get_interval_estimates(matrices, f, reps=reps,
-                                                         random_state=np.random.RandomState(seed))
+        for m, x in matrices.items():
+            np.random.seed(seed)  # noqa: NPY002
+            with warnings.catch_warnings():  # arch (under rliable) deprecates the RandomState rliable passes it
+                warnings.simplefilter("ignore", FutureWarning)
+                p, i = rly.get_interval_estimates({m: x}, f, reps=reps, random_state=np.random.RandomState(seed))
+            point[m], interval[m] = p[m], i[m]
     finally:
         np.random.set_state(saved)  # noqa: NPY002
     return {m: {name: [float(point[m][i]), float(interval[m][0, i]), float(interval[m][1, i])]

@@ -509,6 +509,9 @@ def test_urlb_aggregates_match_direct_formulas(tmp_path):
     assert (tmp_path / "out" / "aggregates.png").stat().st_size > 0
     again = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out2"), reps=500))
     assert again == aggs  # seeded bootstrap
+    husd_alone = urlb_report.aggregates({"husd_ddpg": urlb_report.build_matrices(
+        urlb_report.collect(tmp_path / "runs")[0], "husd", False)[0]["husd_ddpg"]}, reps=500, seed=0)
+    assert husd_alone["husd_ddpg"] == aggs["husd_ddpg"]  # a method's intervals do not depend on the others
 
 
 def test_urlb_learning_curves_labels_and_task_filter(tmp_path):
