@@ -17,8 +17,9 @@ our aggregates beside the paper's. With --labels, the methods of each --runs fol
 "exp_name (label)", so that runs of two versions of the code can be set side by side.
 
 A method must have the same seeds on every task: a missing run is an error that names it (or, with
---allow-missing, the seeds it lacks are dropped for that method and the report says so). Runs whose
-eval.csv stops before their last frame count as missing; runs of different budgets are an error.
+--allow-missing, the seeds it lacks are dropped for that method, a method with no seed finished on every
+task is left out, and the report says so). Runs whose eval.csv stops before their last frame count as
+missing; runs of different budgets are an error.
 """
 
 from __future__ import annotations
@@ -181,20 +182,25 @@ def build_matrices(results: list[RunResult], expert_table: str, allow_missing: b
     matrices, kept, notes, missing = {}, {}, [], []
     for m in methods:
         no_runs = [t for t in tasks if not any(k[0] == m and k[1] == t for k in table)]
-        if no_runs:
-            raise ValueError(f"{m} has no finished run on task(s) {no_runs} that other methods have; run them or "
-                             "point --runs at a folder with a common set of tasks")
         seeds = sorted({k[2] for k in table if k[0] == m})
+        full = [s for s in seeds if all((m, t, s) in table for t in tasks)]
+        why = (f"{m} has no finished run on task(s) {no_runs} that other methods have" if no_runs else
+               None if full else f"{m} has no seed with a finished run on every task {tasks}")
+        if why and allow_missing:  # e.g. a method whose first seed is half-way through its finetuning runs
+            notes.append(f"{m}: left out ({why.removeprefix(m + ' ')})")
+            continue
+        if why:
+            raise ValueError(f"{why}; run them, point --runs at a folder with a common set of tasks, or pass "
+                             "--allow-missing to leave the method out")
         holes = [(t, s) for s in seeds for t in tasks if (m, t, s) not in table]
         missing += [f"{m} {t} seed {s}" for t, s in holes]
-        full = [s for s in seeds if all((m, t, s) in table for t in tasks)]
         if holes:
             notes.append(f"{m}: seeds {sorted({s for _, s in holes})} dropped (missing {len(holes)} run(s))")
-        if not full:
-            raise ValueError(f"{m} has no seed with a finished run on every task {tasks}")
         expert = np.array([urlb_env.expert_score(t, expert_table) for t in tasks])
         matrices[m] = np.array([[table[(m, t, s)].final_return for t in tasks] for s in full]) / expert
         kept[m] = full
+    if not matrices:
+        raise ValueError(f"no method has a seed with a finished run on every task {tasks}: {'; '.join(notes)}")
     if missing and not allow_missing:
         more = " ..." if len(missing) > 20 else ""
         raise ValueError(f"{len(missing)} run(s) missing: {', '.join(missing[:20])}{more}; "

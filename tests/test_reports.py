@@ -563,6 +563,21 @@ def test_urlb_missing_runs_are_named_or_dropped(tmp_path):
                                              allow_missing=True))
     assert "cic_ddpg" in aggs
     assert "seeds [2] dropped" in (tmp_path / "out" / "report.md").read_text()
+    # a method half-way through its first seed: an error naming what it lacks, or left out with a note
+    finetune_run(tmp_path / "runs", "moss_ddpg", "walker_stand", 0, 500.0)
+    with pytest.raises(ValueError, match=r"moss_ddpg has no finished run on task\(s\) \['walker_run'\]"):
+        urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "o2"), reps=100))
+    with_moss = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "o2"), reps=100,
+                                                  allow_missing=True))
+    assert with_moss == aggs  # the others' numbers do not move
+    report = (tmp_path / "o2" / "report.md").read_text()
+    assert "moss_ddpg: left out (has no finished run on task(s) ['walker_run']" in report
+    assert "| moss_ddpg |" not in report
+    alone = tmp_path / "alone"
+    finetune_run(alone, "moss_ddpg", "walker_stand", 0, 500.0)
+    finetune_run(alone, "moss_ddpg", "walker_run", 1, 500.0)
+    with pytest.raises(ValueError, match="no method has a seed with a finished run on every task"):
+        urlb_report.main(urlb_report.Args(runs=str(alone), out=str(tmp_path / "o3"), reps=100, allow_missing=True))
 
 
 def test_urlb_report_errors(tmp_path):
