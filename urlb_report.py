@@ -87,7 +87,8 @@ class Args:
     expert_table: Literal["husd", "urlb"] = "husd"
     """expert scores for normalisation: the HUSD paper's Table 4 row or URLB's (walker_flip 799)"""
     allow_missing: bool = False
-    """drop, per method, the seeds that lack a task instead of stopping (the report lists them)"""
+    """report a study in progress: drop, per method, the seeds that lack a task, and leave out a method with
+    no seed finished on every task, instead of stopping (the report lists what it dropped)"""
     label: str = ""
     """a note printed on every output, e.g. "REDUCED BUDGET: 6k pretraining frames" """
 
@@ -409,6 +410,11 @@ def command(a: Args) -> str:
     if a.tasks:
         parts += ["--tasks", *a.tasks]
     parts += ["--out", a.out]
+    d = Args()
+    parts += [f"--{k.replace('_', '-')} {getattr(a, k)}" for k in ("reps", "seed", "expert_table")
+              if getattr(a, k) != getattr(d, k)]
+    if a.allow_missing:
+        parts.append("--allow-missing")
     if a.label:
         parts += ["--label", f'"{a.label}"']
     return " ".join(parts)

@@ -573,6 +573,7 @@ def test_urlb_missing_runs_are_named_or_dropped(tmp_path):
     report = (tmp_path / "o2" / "report.md").read_text()
     assert "moss_ddpg: left out (has no finished run on task(s) ['walker_run']" in report
     assert "| moss_ddpg |" not in report
+    assert f"--out {tmp_path / 'o2'} --reps 100 --allow-missing`" in report  # the command that reproduces it
     alone = tmp_path / "alone"
     finetune_run(alone, "moss_ddpg", "walker_stand", 0, 500.0)
     finetune_run(alone, "moss_ddpg", "walker_run", 1, 500.0)
