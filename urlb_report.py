@@ -185,14 +185,14 @@ def build_matrices(results: list[RunResult], expert_table: str, allow_missing: b
         no_runs = [t for t in tasks if not any(k[0] == m and k[1] == t for k in table)]
         seeds = sorted({k[2] for k in table if k[0] == m})
         full = [s for s in seeds if all((m, t, s) in table for t in tasks)]
-        why = (f"{m} has no finished run on task(s) {no_runs} that other methods have" if no_runs else
-               None if full else f"{m} has no seed with a finished run on every task {tasks}")
-        if why and allow_missing:  # e.g. a method whose first seed is half-way through its finetuning runs
-            notes.append(f"{m}: left out ({why.removeprefix(m + ' ')})")
+        if no_runs or not full:
+            why = (f"has no finished run on task(s) {no_runs} that other methods have" if no_runs
+                   else f"has no seed with a finished run on every task {tasks}")
+            if not allow_missing:
+                raise ValueError(f"{m} {why}; run them, point --runs at a folder with a common set of tasks, or "
+                                 "pass --allow-missing to leave the method out")
+            notes.append(f"{m}: left out ({why})")  # e.g. a method half-way through its first seed's runs
             continue
-        if why:
-            raise ValueError(f"{why}; run them, point --runs at a folder with a common set of tasks, or pass "
-                             "--allow-missing to leave the method out")
         holes = [(t, s) for s in seeds for t in tasks if (m, t, s) not in table]
         missing += [f"{m} {t} seed {s}" for t, s in holes]
         if holes:
