@@ -1,0 +1,162 @@
+"""urlb_report.py: rliable aggregates against direct formulas, the learning curves, every error path."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import trim_mean
+
+import urlb_env
+import urlb_report
+
+
+def finetune_run(root: Path, method: str, task: str, seed: int, ret: float, frames=1000, last=None, header=None):
+    d = root / task / method / f"seed{seed}"
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({"exp_name": method, "env_id": task, "seed": seed, "mode": "finetune",
+                                               "num_train_frames": frames}))
+    header = header or "frame,episode_reward,normalized_score"
+    (d / "eval.csv").write_text(f"{header}\n{frames // 2},1.0,0.0\n{last or frames},{ret},0.0\n")
+    return d
+
+
+def grid(root: Path, methods=("husd_ddpg", "cic_ddpg"), tasks=("walker_run", "walker_stand"), seeds=(0, 1, 2)):
+    rng = np.random.default_rng(0)
+    scores = {}
+    for m in methods:
+        for t in tasks:
+            for s in seeds:
+                ret = rng.uniform(0.2, 1.0) * urlb_env.expert_score(t, "husd")
+                scores[(m, t, s)] = ret / urlb_env.expert_score(t, "husd")
+                finetune_run(root, m, t, s, ret)
+    return scores
+
+
+def test_urlb_aggregates_match_direct_formulas(tmp_path):
+    scores = grid(tmp_path / "runs")
+    aggs = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=500))
+    for m in ("husd_ddpg", "cic_ddpg"):
+        x = np.array([[scores[(m, t, s)] for t in ("walker_stand", "walker_run")] for s in range(3)])
+        assert aggs[m]["IQM"][0] == pytest.approx(trim_mean(x.ravel(), 0.25))
+        assert aggs[m]["Mean"][0] == pytest.approx(x.mean())
+        assert aggs[m]["Median"][0] == pytest.approx(np.median(x.mean(0)))  # rliable: median of the task means
+        assert aggs[m]["OG"][0] == pytest.approx(np.mean(np.maximum(1 - x, 0)))
+        for name in urlb_report.METRICS:
+            point, lo, hi = aggs[m][name]
+            assert lo <= point <= hi
+    saved = json.loads((tmp_path / "out" / "aggregates.json").read_text())
+    assert set(saved) == {"husd_ddpg", "cic_ddpg"} and len(saved["husd_ddpg"]["IQM"]) == 3
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "0.7962" in report and "964 ± 4" in report  # the paper's numbers beside ours
+    assert (tmp_path / "out" / "aggregates.png").stat().st_size > 0
+    again = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out2"), reps=500))
+    assert again == aggs  # seeded bootstrap
+    husd_alone = urlb_report.aggregates({"husd_ddpg": urlb_report.build_matrices(
+        urlb_report.collect(tmp_path / "runs")[0], "husd", False)[0]["husd_ddpg"]}, reps=500, seed=0)
+    assert husd_alone["husd_ddpg"] == aggs["husd_ddpg"]  # a method's intervals do not depend on the others
+
+
+def test_urlb_learning_curves_labels_and_task_filter(tmp_path):
+    """Curves: mean and standard error over seeds of return / expert at each frame; --labels keeps two
+    versions of one method apart; --tasks restricts the report."""
+    rng = np.random.default_rng(1)
+    rets = {}
+    for version in ("new", "old"):
+        for task in ("walker_stand", "walker_run"):
+            for s in range(3):
+                d = tmp_path / version / task / "ddpg" / f"seed{s}"
+                d.mkdir(parents=True)
+                (d / "config.json").write_text(json.dumps({"exp_name": "ddpg", "env_id": task, "seed": s,
+                                                           "mode": "finetune", "num_train_frames": 20}))
+                r = rng.uniform(0, 900, 2)
+                rets[(version, task, s)] = r
+                (d / "eval.csv").write_text(f"frame,episode_reward,normalized_score\n10,{r[0]},0\n20,{r[1]},0\n")
+    with pytest.raises(ValueError, match="one label per --runs folder"):
+        urlb_report.main(urlb_report.Args(runs=(str(tmp_path / "new"),), labels=("a", "b"), out=str(tmp_path / "o")))
+    with pytest.raises(ValueError, match="unknown task"):
+        urlb_report.main(urlb_report.Args(runs=(str(tmp_path / "new"),), tasks=("walker_jog",), out=str(tmp_path)))
+    aggs = urlb_report.main(urlb_report.Args(runs=(str(tmp_path / "new"), str(tmp_path / "old")), labels=("a", "b c"),
+                                             tasks=("walker_stand",), out=str(tmp_path / "o"), reps=50))
+    assert set(aggs) == {"ddpg (a)", "ddpg (b c)"}
+    results, _ = urlb_report.collect(tmp_path / "old", "b c")
+    curves = urlb_report.learning_curves(results, {"ddpg (b c)": [0, 1, 2]}, ["walker_stand"], "husd")
+    frames, mean, se, n = curves[("ddpg (b c)", "walker_stand")]
+    x = np.array([rets[("old", "walker_stand", s)] for s in range(3)]) / 984
+    assert list(frames) == [10, 20] and n == 3
+    np.testing.assert_allclose(mean, x.mean(0))
+    np.testing.assert_allclose(se, x.std(0, ddof=1) / np.sqrt(3))
+    table = (tmp_path / "o" / "curves.md").read_text()
+    row = next(line for line in table.splitlines() if line.startswith("| 20 | "))
+    assert row.endswith(f" | {x.mean(0)[1]:.3f} ± {se[1]:.3f} |")  # the columns: ddpg (a), then ddpg (b c)
+    assert "walker_run" not in table and '--labels a "b c" --tasks walker_stand' in table
+    assert (tmp_path / "o" / "curves.png").stat().st_size > 10_000
+    assert (tmp_path / "o" / "per_task.png").stat().st_size > 10_000
+
+
+def test_urlb_missing_runs_are_named_or_dropped(tmp_path):
+    grid(tmp_path / "runs")
+    missing = tmp_path / "runs" / "walker_run" / "cic_ddpg" / "seed2"
+    for f in missing.iterdir():
+        f.unlink()
+    missing.rmdir()
+    with pytest.raises(ValueError, match="cic_ddpg walker_run seed 2"):
+        urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=100))
+    aggs = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=100,
+                                             allow_missing=True))
+    assert "cic_ddpg" in aggs
+    assert "seeds [2] dropped" in (tmp_path / "out" / "report.md").read_text()
+    # a method half-way through its first seed: an error naming what it lacks, or left out with a note
+    finetune_run(tmp_path / "runs", "moss_ddpg", "walker_stand", 0, 500.0)
+    with pytest.raises(ValueError, match=r"moss_ddpg has no finished run on task\(s\) \['walker_run'\]"):
+        urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "o2"), reps=100))
+    with_moss = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "o2"), reps=100,
+                                                  allow_missing=True))
+    assert with_moss == aggs  # the others' numbers do not move
+    report = (tmp_path / "o2" / "report.md").read_text()
+    assert "moss_ddpg: left out (has no finished run on task(s) ['walker_run']" in report
+    assert "| moss_ddpg |" not in report
+    assert f"--out {tmp_path / 'o2'} --reps 100 --allow-missing`" in report  # the command that reproduces it
+    alone = tmp_path / "alone"
+    finetune_run(alone, "moss_ddpg", "walker_stand", 0, 500.0)
+    finetune_run(alone, "moss_ddpg", "walker_run", 1, 500.0)
+    with pytest.raises(ValueError, match="no method has a seed with a finished run on every task"):
+        urlb_report.main(urlb_report.Args(runs=str(alone), out=str(tmp_path / "o3"), reps=100, allow_missing=True))
+
+
+def test_urlb_report_errors(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        urlb_report.main(urlb_report.Args(runs=str(tmp_path / "nope"), out=str(tmp_path / "o")))
+    with pytest.raises(FileNotFoundError, match="no finished finetuning runs"):
+        urlb_report.main(urlb_report.Args(runs=str(tmp_path), out=str(tmp_path / "o")))
+    a = tmp_path / "a"
+    finetune_run(a, "husd_ddpg", "walker_run", 0, 500.0)
+    finetune_run(a, "husd_ddpg", "walker_stand", 0, 500.0, frames=2000)
+    with pytest.raises(ValueError, match="different finetuning budgets"):
+        urlb_report.main(urlb_report.Args(runs=str(a), out=str(tmp_path / "o")))
+    b = tmp_path / "b"
+    finetune_run(b, "husd_ddpg", "walker_run", 0, 500.0, header="frame,return")
+    with pytest.raises(ValueError, match="lacks the column"):
+        urlb_report.main(urlb_report.Args(runs=str(b), out=str(tmp_path / "o")))
+    c = tmp_path / "c"
+    finetune_run(c, "husd_ddpg", "walker_run", 0, 500.0)
+    finetune_run(c, "cic_ddpg", "walker_stand", 0, 500.0)
+    with pytest.raises(ValueError, match="no finished run on task"):
+        urlb_report.main(urlb_report.Args(runs=str(c), out=str(tmp_path / "o")))
+    d = tmp_path / "d"
+    finetune_run(d, "husd_ddpg", "walker_run", 0, 500.0)
+    finetune_run(d, "husd_ddpg", "walker_run", 1, 500.0, last=600)  # stopped early: listed, not averaged
+    finetune_run(d, "husd_ddpg", "walker_run", 2, 400.0)
+    urlb_report.main(urlb_report.Args(runs=str(d), out=str(tmp_path / "o"), reps=100))
+    assert "frame 600 of 1000 (unfinished)" in (tmp_path / "o" / "report.md").read_text()
+    e = tmp_path / "e"
+    finetune_run(e, "husd_ddpg", "cartpole_swingup", 0, 500.0)
+    with pytest.raises(ValueError, match="not a URLB task"):
+        urlb_report.main(urlb_report.Args(runs=str(e), out=str(tmp_path / "o")))
+
+
+def test_paper_reference_table():
+    assert urlb_report.PAPER_TABLE4["husd_ddpg"]["walker_flip"] == (625.0, 25.0)
+    assert urlb_report.PAPER_TABLE4["cic_ddpg"]["jaco_reach_top_right"] == (159.0, 8.0)
+    assert urlb_report.PAPER_TABLE4["moss_ddpg"]["walker_flip"] == (772.0, 35.0)  # MOSS's row, under its exp_name
+    assert set(urlb_report.PAPER_AGGREGATES) == {"husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg"}
