@@ -37,7 +37,7 @@ CONTROL = "ddpg"
 """the from-scratch control: no pretraining job; each task and seed finetunes `CONTROL_SCRIPT --from-scratch`"""
 CONTROL_SCRIPT = "husd_ddpg.py"
 OWNED_FLAGS = {"--mode", "--env-id", "--seed", "--run-dir", "--snapshot-path", "--num-train-frames", "--resume",
-               "--snapshot-frames", "--checkpoint-every", "--threads"}
+               "--snapshot-frames", "--checkpoint-every", "--threads", "--exp-name"}
 
 
 @dataclass
@@ -61,6 +61,10 @@ class Args:
     """which pretraining snapshot finetuning loads (default: the last, pretrain_frames)"""
     script_args: str = ""
     """extra flags for every run, e.g. "--hidden-dim 64 --batch-size 64" for a reduced demonstration"""
+    exp_name_suffix: str = ""
+    """appended to every method's exp_name (not the control's) and passed to it as --exp-name, so that a
+    setting trains as its own row beside the default one, e.g. "_lam100" with --script-args="--mmd-lambda 100"
+    (the runs go to .../husd_ddpg_lam100/seed<k>/)"""
     runs_dir: str = "runs/urlb"
     """root of the run folders"""
     checkpoint_every: int = 100_000
@@ -98,8 +102,10 @@ class Job:
     status: str = field(default="pending")
 
 
-def exp_name(script: str) -> str:
-    return Path(script).name.removesuffix(".py")
+def exp_name(script: str, suffix: str = "") -> str:
+    """The row a script's runs form: its file name without .py, plus --exp-name-suffix (not for the control)."""
+    stem = Path(script).name.removesuffix(".py")
+    return stem if stem == CONTROL else stem + suffix
 
 
 def validate(a: Args) -> None:
@@ -129,17 +135,20 @@ def validate(a: Args) -> None:
         words = shlex.split(a.script_args)
     except ValueError as e:
         raise ValueError(f"--script-args cannot be parsed as shell words: {e}") from e
+    if a.exp_name_suffix and not all(c.isalnum() or c in "_-." for c in a.exp_name_suffix):
+        raise ValueError(f"--exp-name-suffix may hold letters, digits and _ - . only (it names run folders), "
+                         f"got {a.exp_name_suffix!r}")
     owned = sorted({w.split("=")[0] for w in words} & OWNED_FLAGS)
     if owned:
         raise ValueError(f"--script-args must not set {owned}: the sweep sets them per run (use its own flags)")
 
 
 def pretrain_dir(a: Args, script: str, domain: str, seed: int) -> Path:
-    return Path(a.runs_dir) / "pretrain" / domain / exp_name(script) / f"seed{seed}"
+    return Path(a.runs_dir) / "pretrain" / domain / exp_name(script, a.exp_name_suffix) / f"seed{seed}"
 
 
 def finetune_dir(a: Args, script: str, task: str, seed: int) -> Path:
-    return Path(a.runs_dir) / "finetune" / task / exp_name(script) / f"seed{seed}"
+    return Path(a.runs_dir) / "finetune" / task / exp_name(script, a.exp_name_suffix) / f"seed{seed}"
 
 
 def build_jobs(a: Args) -> list[Job]:
@@ -156,25 +165,27 @@ def build_jobs(a: Args) -> list[Job]:
     for script in a.scripts:
         control = Path(script).name == CONTROL
         path = str(ROOT / (CONTROL_SCRIPT if control else Path(script).name))
+        name = exp_name(script, a.exp_name_suffix)
+        own = ["--exp-name", name] if name != exp_name(script) else []  # the default name needs no flag
         for seed in a.seeds:
             for domain in a.domains if not control else ():
                 d = pretrain_dir(a, script, domain, seed)
                 cmd = [sys.executable, path, "--mode", "pretrain", "--env-id", domain, "--seed", str(seed),
                        "--run-dir", str(d), "--num-train-frames", str(a.pretrain_frames),
-                       "--snapshot-frames", *map(str, snapshot_frames), *common]
+                       "--snapshot-frames", *map(str, snapshot_frames), *own, *common]
                 complete = (d / "done.json").exists() and (d / f"snapshot_{snap}.pt").exists()
                 if a.stage in ("both", "pretrain"):
-                    jobs.append(Job(f"pretrain/{domain}/{exp_name(script)}/seed{seed}", cmd, d, complete))
+                    jobs.append(Job(f"pretrain/{domain}/{name}/seed{seed}", cmd, d, complete))
             for task in tasks:
                 domain = urlb_env.domain_of(task)
                 snapshot = None if control else pretrain_dir(a, script, domain, seed) / f"snapshot_{snap}.pt"
                 d = finetune_dir(a, script, task, seed)
                 start = ["--from-scratch"] if control else ["--snapshot-path", str(snapshot)]
                 cmd = [sys.executable, path, "--mode", "finetune", "--env-id", task, "--seed", str(seed),
-                       "--run-dir", str(d), *start, "--num-train-frames", str(a.finetune_frames), *common]
-                parent = None if control else f"pretrain/{domain}/{exp_name(script)}/seed{seed}"
+                       "--run-dir", str(d), *start, "--num-train-frames", str(a.finetune_frames), *own, *common]
+                parent = None if control else f"pretrain/{domain}/{name}/seed{seed}"
                 if a.stage in ("both", "finetune"):
-                    jobs.append(Job(f"finetune/{task}/{exp_name(script)}/seed{seed}", cmd, d,
+                    jobs.append(Job(f"finetune/{task}/{name}/seed{seed}", cmd, d,
                                     (d / "done.json").exists(), parent if a.stage == "both" else None, snapshot))
     if a.stage == "finetune":  # nothing to wait for: every snapshot must already exist
         missing = [str(j.snapshot) for j in jobs if not j.complete and j.snapshot and not j.snapshot.exists()]

@@ -1,0 +1,97 @@
+"""urlb_mmd.py (the MMD term's share of HUSD's reward, from scalars.csv) against a hand computation, its
+copy of TensorBoard events into scalars.csv, and sweep.py's --exp-name-suffix (a setting as its own row)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import sweep
+import urlb_mmd
+
+
+def write_run(d, lam, space, steps, ent_std, mmd_std, frames, mode="pretrain", exp_name="husd_ddpg_x"):
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({"mode": mode, "exp_name": exp_name, "env_id": "walker", "seed": 0,
+                                               "mmd_lambda": lam, "mmd_skill_space": space,
+                                               "num_train_frames": frames}))
+    rows = ["tag,step,value"]
+    for tag, vals in (("charts/r_entropy", np.ones(len(steps))), ("charts/r_mmd", np.full(len(steps), 1e-3)),
+                      ("charts/r_entropy_std", ent_std), ("charts/lambda_r_mmd_std", mmd_std)):
+        rows += [f"{tag},{s},{v:.6g}" for s, v in zip(steps, vals, strict=True)]
+    (d / "scalars.csv").write_text("\n".join(rows) + "\n")
+
+
+def test_share_is_the_ratio_of_the_spreads_over_the_last_tenth(tmp_path):
+    steps = np.arange(1000, 20001, 1000)
+    ent = np.linspace(0.2, 0.4, len(steps))
+    mmd = np.linspace(1.0, 3.0, len(steps))
+    write_run(tmp_path / "a" / "seed0", 100.0, "raw", steps, ent, mmd, frames=20000)
+    write_run(tmp_path / "b" / "seed0", 100.0, "raw", steps, ent, mmd, frames=20000, mode="finetune")
+    write_run(tmp_path / "c" / "seed0", 0.0, "raw", steps, ent, mmd, frames=20000, exp_name="cic_ddpg")
+    shares = urlb_mmd.find_shares([tmp_path])
+    assert [s.run for s in shares] == ["a/seed0"]  # finetuning runs and other methods are not HUSD pretraining
+    tail = steps >= 20000 - 2000  # logs in the last 10% of the 20,000 frames: 18,000, 19,000, 20,000
+    assert shares[0].end["ratio"] == pytest.approx(np.mean(mmd[tail] / ent[tail]), rel=1e-5)
+    assert shares[0].end["charts/r_entropy_std"] == pytest.approx(ent[tail].mean(), rel=1e-5)
+    np.testing.assert_allclose(shares[0].curve[1], mmd / ent, rtol=1e-5)
+    urlb_mmd.report(shares, tmp_path / "out", maze=1.5)
+    out = json.loads((tmp_path / "out" / "mmd_share.json").read_text())
+    assert out["runs"][0]["ratio"] == pytest.approx(shares[0].end["ratio"], abs=1e-6)
+    assert "| a/seed0 | 100 | raw | 20,000 |" in (tmp_path / "out" / "mmd_share.md").read_text()
+
+
+def test_share_rejects_a_scalars_file_without_the_spreads(tmp_path):
+    d = tmp_path / "r"
+    write_run(d, 15.0, "raw", [1000], [0.3], [0.1], frames=1000)
+    (d / "scalars.csv").write_text("tag,step,value\ncharts/r_entropy,1000,1\n")
+    with pytest.raises(ValueError, match="lacks"):
+        urlb_mmd.find_shares([tmp_path])
+
+
+def test_events_become_the_same_scalars_csv(tmp_path):
+    """A run without scalars.csv (trained before runs wrote one) gets it from its TensorBoard events when collected."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    src = tmp_path / "runs" / "pretrain" / "walker" / "husd_ddpg" / "seed0"
+    src.mkdir(parents=True)
+    w = SummaryWriter(str(src))
+    for step in (1000, 2000):
+        w.add_scalar("charts/r_entropy_std", 0.25 * step / 1000, step)
+        w.add_scalar("losses/critic_loss", 1.0 / step, step)
+        w.add_scalar("eval/episode_reward", 5.0, step)  # not a training scalar
+    w.add_scalar("charts/r_entropy_std", 0.75, 2000)  # a step logged twice keeps its last value
+    w.close()
+    for name in ("config.json", "eval.csv", "done.json"):
+        (src / name).write_text(name)
+    copied = urlb_mmd.collect_runs(tmp_path / "runs", tmp_path / "results")
+    assert copied == [tmp_path / "results" / "pretrain" / "walker" / "husd_ddpg" / "seed0"]
+    assert (copied[0] / "scalars.csv").read_text() == (
+        "tag,step,value\ncharts/r_entropy_std,1000,0.25\ncharts/r_entropy_std,2000,0.75\n"
+        "losses/critic_loss,1000,0.001\nlosses/critic_loss,2000,0.0005\n")
+    assert (copied[0] / "eval.csv").read_text() == "eval.csv"
+
+
+def test_sweep_suffix_makes_its_own_row_and_leaves_the_control(tmp_path):
+    a = sweep.Args(scripts=("husd_ddpg.py", "ddpg"), domains=("walker",), tasks=("walker_run",), seeds=(0,),
+                   runs_dir=str(tmp_path), exp_name_suffix="_lam100", script_args="--mmd-lambda 100")
+    jobs = {j.name: j for j in sweep.build_jobs(a)}
+    assert set(jobs) == {"pretrain/walker/husd_ddpg_lam100/seed0", "finetune/walker_run/husd_ddpg_lam100/seed0",
+                         "finetune/walker_run/ddpg/seed0"}
+    pre, ft = jobs["pretrain/walker/husd_ddpg_lam100/seed0"], jobs["finetune/walker_run/husd_ddpg_lam100/seed0"]
+    for j in (pre, ft):  # the script is told its name, so that its snapshot and config carry the row's name
+        assert j.command[j.command.index("--exp-name") + 1] == "husd_ddpg_lam100"
+    assert ft.depends_on == pre.name and str(pre.run_dir) in ft.command[ft.command.index("--snapshot-path") + 1]
+    assert "--exp-name" not in jobs["finetune/walker_run/ddpg/seed0"].command
+    assert "--exp-name" not in {j.name: j for j in sweep.build_jobs(sweep.Args(
+        scripts=("husd_ddpg.py",), domains=("walker",), seeds=(0,), runs_dir=str(tmp_path)))
+    }["pretrain/walker/husd_ddpg/seed0"].command
+
+
+@pytest.mark.parametrize("bad, match", [({"exp_name_suffix": "/x"}, "exp-name-suffix"),
+                                        ({"script_args": "--exp-name foo"}, "must not set")])
+def test_sweep_rejects_a_bad_row_name(tmp_path, bad, match):
+    with pytest.raises(ValueError, match=match):
+        sweep.build_jobs(sweep.Args(runs_dir=str(tmp_path), **bad))

@@ -1,0 +1,235 @@
+"""How much HUSD's MMD term acts in its reward: the spread of lambda * r_mmd against that of r_entropy.
+
+    python urlb_mmd.py --runs results/urlb_pilot --out results/urlb_pilot        # the lambda pilot
+    python urlb_mmd.py --runs results/urlb_reduced --out results/urlb_reduced    # every HUSD run of a grid
+
+The policy feels each term of r = r_entropy + lambda * r_mmd through how much it varies between the
+transitions of a batch, so the share of the MMD term is the ratio of the two within-batch standard
+deviations that every HUSD run logs (`charts/lambda_r_mmd_std / charts/r_entropy_std`, every 1,000
+updates). A ratio near 0 means the reward is CIC's; a ratio near 1 means the two terms pull equally.
+
+Reads every HUSD pretraining run under --runs (config.json with mode "pretrain" and an `exp_name`
+starting with "husd", and its scalars.csv), and writes `OUT/mmd_share.json` (per run: lambda, skill
+space, and the batch means and spreads at the end of training, with their ratio), `OUT/mmd_share.md`
+(one row per run) and `OUT/mmd_share.png` (the ratio against pretraining frames, one line per run,
+with the maze's ratio at lambda = 15 for reference, from results/maze/square_a/husd/*/scalars.csv).
+"End of training" is the mean over the logs of the last 10% of a run's frames.
+
+`python urlb_mmd.py --collect RUNS --into RESULTS` copies finished runs (done.json) from RUNS into
+RESULTS (config.json, eval.csv, done.json and scalars.csv; scalars.csv is written from the run's
+TensorBoard events where the run has none of its own), so that a study's runs can be committed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import tyro
+
+ROOT = Path(__file__).resolve().parent
+TAGS = ("charts/r_entropy", "charts/r_mmd", "charts/r_entropy_std", "charts/lambda_r_mmd_std")
+MAZE_REFERENCE = "results/maze/square_a/husd"
+"""the maze runs (lambda = 15, the paper's maze setting) whose ratio is drawn for reference"""
+TAIL = 0.1
+"""'end of training': the last 10% of a run's frames"""
+
+
+@dataclass
+class Args:
+    runs: tuple[str, ...] = ("results/urlb_pilot",)
+    """folders searched (recursively) for HUSD pretraining runs with a scalars.csv"""
+    out: str = "results/urlb_pilot"
+    """where mmd_share.json, mmd_share.md and mmd_share.png go"""
+    collect: str | None = None
+    """copy the finished runs under this folder into --into instead of reporting"""
+    into: str | None = None
+    """with --collect: the results folder (the runs keep their path below --collect)"""
+    maze_reference: str = MAZE_REFERENCE
+    """maze runs whose end-of-training ratio is drawn for reference ('' for none)"""
+
+
+def events_scalars_csv(run_dir: Path) -> str:
+    """CSV `tag,step,value` of every charts/ and losses/ scalar in a run's TensorBoard events (a step
+    logged twice, by a run that resumed, keeps its last value)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
+    acc.Reload()
+    rows = []
+    for tag in sorted(t for t in acc.Tags()["scalars"] if t.startswith(("charts/", "losses/"))):
+        last = {e.step: e.value for e in acc.Scalars(tag)}
+        rows += [f"{tag},{step},{value:.6g}" for step, value in sorted(last.items())]
+    return "\n".join(["tag,step,value", *rows]) + "\n"
+
+
+def collect_runs(src_root: Path, dst_root: Path) -> list[Path]:
+    """Copy every finished run (done.json) below src_root to the same relative path below dst_root."""
+    if not src_root.is_dir():
+        raise FileNotFoundError(f"--collect {src_root} is not a folder")
+    copied = []
+    for done in sorted(src_root.rglob("done.json")):
+        src = done.parent
+        dst = dst_root / src.relative_to(src_root)
+        dst.mkdir(parents=True, exist_ok=True)
+        for name in ("config.json", "eval.csv", "done.json"):
+            if (src / name).exists():
+                shutil.copy2(src / name, dst / name)
+        if (src / "scalars.csv").exists():
+            shutil.copy2(src / "scalars.csv", dst / "scalars.csv")
+        elif any(src.glob("events.out.tfevents.*")):
+            (dst / "scalars.csv").write_text(events_scalars_csv(src))
+        copied.append(dst)
+    return copied
+
+
+def read_scalars(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{tag: (steps, values)} from a scalars.csv, steps ascending."""
+    by: dict[str, list[tuple[int, float]]] = {}
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames != ["tag", "step", "value"]:
+            raise ValueError(f"{path}: expected the header tag,step,value, got {reader.fieldnames}")
+        for row in reader:
+            by.setdefault(row["tag"], []).append((int(row["step"]), float(row["value"])))
+    return {t: (np.array([s for s, _ in sorted(v)]), np.array([x for _, x in sorted(v)])) for t, v in by.items()}
+
+
+@dataclass
+class Share:
+    run: str
+    """the run folder relative to its --runs root"""
+    exp_name: str
+    env_id: str
+    seed: int
+    mmd_lambda: float
+    skill_space: str
+    frames: int
+    end: dict[str, float]
+    """end-of-training means of TAGS and of the ratio"""
+    curve: tuple[np.ndarray, np.ndarray]
+    """(frames, ratio) at every log"""
+
+
+def run_share(run_dir: Path, root: Path) -> Share | None:
+    """A HUSD pretraining run's MMD share, or None if it is not one or has no scalars.csv."""
+    cfg = json.loads((run_dir / "config.json").read_text())
+    if cfg.get("mode") != "pretrain" or not str(cfg.get("exp_name", "")).startswith("husd"):
+        return None
+    if not (run_dir / "scalars.csv").exists():
+        return None
+    sc = read_scalars(run_dir / "scalars.csv")
+    missing = [t for t in TAGS if t not in sc]
+    if missing:
+        raise ValueError(f"{run_dir / 'scalars.csv'} lacks {missing}: was it written by husd_ddpg.py?")
+    steps, ent_std = sc["charts/r_entropy_std"]
+    s2, mmd_std = sc["charts/lambda_r_mmd_std"]
+    if not np.array_equal(steps, s2):
+        raise ValueError(f"{run_dir / 'scalars.csv'}: the two spreads are logged at different steps")
+    ratio = mmd_std / ent_std
+    last = int(steps.max())
+    tail = steps >= last - TAIL * int(cfg["num_train_frames"])
+    end = {t: float(sc[t][1][sc[t][0] >= last - TAIL * int(cfg["num_train_frames"])].mean()) for t in TAGS}
+    end["ratio"] = float(ratio[tail].mean())
+    return Share(str(run_dir.relative_to(root)), cfg["exp_name"], cfg["env_id"], int(cfg["seed"]),
+                 float(cfg["mmd_lambda"]), cfg.get("mmd_skill_space", "raw"), last, end, (steps, ratio))
+
+
+def find_shares(roots: list[Path]) -> list[Share]:
+    shares = []
+    for root in roots:
+        if not root.is_dir():
+            raise FileNotFoundError(f"--runs {root} is not a folder")
+        for cfg in sorted(root.rglob("config.json")):
+            s = run_share(cfg.parent, root)
+            if s is not None:
+                shares.append(s)
+    return sorted(shares, key=lambda s: (s.env_id, s.skill_space, s.mmd_lambda, s.exp_name, s.seed))
+
+
+def maze_ratio(folder: Path) -> float | None:
+    """Mean end-of-training ratio over the maze reference runs, or None if there are none."""
+    vals = []
+    for p in sorted(folder.glob("seed*/scalars.csv")):
+        sc = read_scalars(p)
+        steps, e = sc["charts/r_entropy_std"]
+        _, m = sc["charts/lambda_r_mmd_std"]
+        tail = steps >= steps.max() * (1 - TAIL)
+        vals.append(float((m[tail] / e[tail]).mean()))
+    return float(np.mean(vals)) if vals else None
+
+
+def report(shares: list[Share], out: Path, maze: float | None) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    payload = {"tail_fraction": TAIL, "maze_reference_ratio": maze,
+               "runs": [{"run": s.run, "exp_name": s.exp_name, "env_id": s.env_id, "seed": s.seed,
+                         "mmd_lambda": s.mmd_lambda, "mmd_skill_space": s.skill_space, "frames": s.frames,
+                         **{k.removeprefix("charts/"): round(v, 6) for k, v in s.end.items()}} for s in shares]}
+    (out / "mmd_share.json").write_text(json.dumps(payload, indent=2) + "\n")
+    lines = ["# HUSD's MMD term against its entropy term", "",
+             "Generated by `python urlb_mmd.py` (see its docstring). End-of-training means over the logs of the last "
+             f"{TAIL:.0%} of each run's frames: the batch means of `r_entropy` and `r_mmd` (before lambda), the "
+             "within-batch standard deviations of `r_entropy` and of `lambda * r_mmd`, and their ratio (the MMD "
+             "term's share of what the policy feels)."]
+    if maze is not None:
+        lines += ["", f"Reference: HUSD on the maze square_a at lambda = 15 (`{MAZE_REFERENCE}`, mean over seeds), "
+                      f"ratio {maze:.2f}."]
+    lines += ["", "| run | lambda | skill space | frames | r_entropy | r_mmd | std r_entropy | std lambda r_mmd "
+                  "| ratio |", "|---|---|---|---|---|---|---|---|---|"]
+    for s in shares:
+        e = s.end
+        lines.append(f"| {s.run} | {s.mmd_lambda:g} | {s.skill_space} | {s.frames:,} | {e['charts/r_entropy']:.3g} "
+                     f"| {e['charts/r_mmd']:.3g} | {e['charts/r_entropy_std']:.3g} | "
+                     f"{e['charts/lambda_r_mmd_std']:.3g} | {e['ratio']:.3g} |")
+    (out / "mmd_share.md").write_text("\n".join(lines) + "\n")
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    spaces = sorted({s.skill_space for s in shares})
+    fig, axes = plt.subplots(1, len(spaces), figsize=(5 * len(spaces), 3.6), squeeze=False, sharey=True)
+    lams = sorted({s.mmd_lambda for s in shares})
+    cmap = plt.get_cmap("viridis")
+    for ax, space in zip(axes[0], spaces, strict=True):
+        for s in (s for s in shares if s.skill_space == space):
+            colour = cmap(lams.index(s.mmd_lambda) / max(1, len(lams) - 1))
+            ax.plot(s.curve[0], s.curve[1], color=colour, lw=1.2,
+                    label=f"lambda {s.mmd_lambda:g}, {s.exp_name} seed {s.seed}")
+        if maze is not None:
+            ax.axhline(maze, color="k", ls="--", lw=0.8, label=f"maze, lambda 15 ({maze:.2f})")
+        ax.axhline(1.0, color="grey", ls=":", lw=0.8)
+        ax.set_yscale("log")
+        ax.set_title(f"skill side of the MMD: {space}", fontsize=9)
+        ax.set_xlabel("pretraining frames")
+        ax.legend(fontsize=6)
+    axes[0][0].set_ylabel("std(lambda r_mmd) / std(r_entropy)")
+    fig.tight_layout()
+    fig.savefig(out / "mmd_share.png", dpi=120, metadata={"Software": None})
+    plt.close(fig)
+
+
+def main(a: Args) -> None:
+    if a.collect is not None:
+        if a.into is None:
+            raise SystemExit("--collect needs --into: the results folder the runs are copied to")
+        for d in collect_runs(Path(a.collect), Path(a.into)):
+            print(d)
+        return
+    shares = find_shares([Path(r) for r in a.runs])
+    if not shares:
+        raise SystemExit(f"no HUSD pretraining run with a scalars.csv under {', '.join(a.runs)}")
+    maze = maze_ratio(ROOT / a.maze_reference) if a.maze_reference else None
+    report(shares, Path(a.out), maze)
+    for s in shares:
+        print(f"{s.run}: lambda {s.mmd_lambda:g} {s.skill_space}: ratio {s.end['ratio']:.3g}"
+              f"{'' if math.isfinite(s.end['ratio']) else ' (not finite)'}")
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
