@@ -109,8 +109,9 @@ class Args:
     """replay capacity in transitions"""
 
     # ICM representation and entropy reward
-    icm_rep_dim: int = 512
-    """width of the ICM trunk Linear(obs, rep) -> LayerNorm -> Tanh whose output is the entropy's space"""
+    icm_rep_dim: int | None = None
+    """width of the ICM trunk Linear(obs, rep) -> LayerNorm -> Tanh whose output is the entropy's space (default:
+    512; finetuning: the snapshot's)"""
     knn_k: int = 12
     """neighbours of the particle entropy estimate"""
     knn_clip: float = 0.0
@@ -172,7 +173,7 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
         snapshot = load_snapshot(args.snapshot_path, args)
         for k in ("hidden_dim", "icm_rep_dim"):  # the architecture comes from the snapshot
             given, stored = getattr(args, k), snapshot["args"][k]
-            if given is not None and k != "icm_rep_dim" and given != stored:
+            if given is not None and given != stored:
                 raise ValueError(f"--{k.replace('_', '-')}={given} disagrees with the snapshot's {stored}")
             setattr(args, k, stored)
     big = not args.is_maze
@@ -182,6 +183,8 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
         args.batch_size = 1024 if big else 128
     if args.hidden_dim is None:
         args.hidden_dim = 1024 if big else 128
+    if args.icm_rep_dim is None:
+        args.icm_rep_dim = 512
     positive = {"num_train_frames": args.num_train_frames, "batch_size": args.batch_size,
                 "hidden_dim": args.hidden_dim, "icm_rep_dim": args.icm_rep_dim, "nstep": args.nstep,
                 "update_every_steps": args.update_every_steps, "num_eval_episodes": args.num_eval_episodes,

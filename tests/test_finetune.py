@@ -134,6 +134,9 @@ def test_snapshot_of_other_dimensions_is_refused(script, walker_snapshots, tmp_p
         run(script, tmp_path / "ft", snapshot_path=str(path), **FT)
     with pytest.raises(ValueError, match="--hidden-dim=64 disagrees with the snapshot's 32"):
         run(script, tmp_path / "ft2", snapshot_path=str(walker_snapshots[script]), **{**FT, "hidden_dim": 64})
+    if script == "apt_ddpg":  # the width of its ICM trunk comes from the snapshot too (512 by default)
+        with pytest.raises(ValueError, match="--icm-rep-dim=16 disagrees with the snapshot's 512"):
+            run(script, tmp_path / "ft3", snapshot_path=str(walker_snapshots[script]), **{**FT, "icm_rep_dim": 16})
 
 
 @pytest.mark.parametrize("kw,match", [
