@@ -45,6 +45,18 @@ class Args:
     """seed of the skill draws and of the environment's initial states"""
 
 
+SCRIPTS = ("husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg", "moss_ddpg")
+
+
+def script_of(exp_name: str) -> str:
+    """The script (module) that trained a row: its exp_name, or the script's name plus a suffix that names a
+    setting (sweep.py --exp-name-suffix: husd_ddpg_lam100 was trained by husd_ddpg.py)."""
+    for stem in SCRIPTS:
+        if exp_name == stem or exp_name.startswith(stem + "_"):
+            return stem
+    raise ValueError(f"exp_name {exp_name!r} names none of the scripts {', '.join(SCRIPTS)} (nor one with a suffix)")
+
+
 def load_agent(path: Path):
     """(module, args, agent) of the snapshot's algorithm, its actor loaded."""
     if not path.is_file():
@@ -55,7 +67,7 @@ def load_agent(path: Path):
     if snap["domain"] not in urlb_env.DOMAINS:
         raise ValueError(f"{path} was pretrained on {snap['domain']!r}, not a URLB domain; the maze writes its own "
                          "skills.png")
-    mod = importlib.import_module(snap["exp_name"])
+    mod = importlib.import_module(script_of(snap["exp_name"]))
     init = {f.name for f in dataclasses.fields(mod.Args) if f.init}
     args = mod.Args(**{k: v for k, v in snap["args"].items() if k in init})
     for f in dataclasses.fields(mod.Args):

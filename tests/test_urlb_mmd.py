@@ -95,3 +95,11 @@ def test_sweep_suffix_makes_its_own_row_and_leaves_the_control(tmp_path):
 def test_sweep_rejects_a_bad_row_name(tmp_path, bad, match):
     with pytest.raises(ValueError, match=match):
         sweep.build_jobs(sweep.Args(runs_dir=str(tmp_path), **bad))
+
+
+def test_skills_picture_finds_the_script_of_a_suffixed_row():
+    import urlb_skills
+
+    assert urlb_skills.script_of("husd_ddpg_lam100") == "husd_ddpg" and urlb_skills.script_of("cic_ddpg") == "cic_ddpg"
+    with pytest.raises(ValueError, match="names none of the scripts"):
+        urlb_skills.script_of("husd_ddpgx")
