@@ -38,6 +38,8 @@ MAZE_REFERENCE = "results/maze/square_a/husd"
 """the maze runs (lambda = 15, the paper's maze setting) whose ratio is drawn for reference"""
 TAIL = 0.1
 """'end of training': the last 10% of a run's frames"""
+BANDWIDTHS = (0.1, 0.325, 0.55, 0.775, 1.0)
+"""HUSD's kernel bandwidths (husd_ddpg.py --mmd-bandwidths)"""
 
 
 @dataclass
@@ -164,9 +166,26 @@ def maze_ratio(folder: Path) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
+def skill_kernel_rows(bandwidths=BANDWIDTHS, skill_dim: int = 64, n: int = 100_000, seed: int = 0) -> list[dict]:
+    """What the skill side of the MMD can tell apart, per bandwidth: the Gaussian kernel between two skills.
+    URLB: two independent U[0,1]^skill_dim skills scaled by sqrt(12 / skill_dim) (husd_ddpg.raw_skill_scale;
+    squared distance 2 on average), its mean and standard deviation over n draws; a batch almost never holds
+    two samples of one skill. Maze: one-hot skills, where two different skills are exactly sqrt(2) apart and
+    one pair in K shares its skill (kernel 1)."""
+    rng = np.random.default_rng(seed)
+    scale = math.sqrt(12.0 / skill_dim)
+    d2 = (((rng.random((n, skill_dim)) - rng.random((n, skill_dim))) * scale) ** 2).sum(1)
+    rows = []
+    for b in bandwidths:
+        k = np.exp(-d2 / (2 * b * b))
+        rows.append({"bandwidth": b, "urlb_mean": float(k.mean()), "urlb_std": float(k.std()),
+                     "maze_other_skill": math.exp(-1.0 / (b * b)), "maze_same_skill": 1.0})
+    return rows
+
+
 def report(shares: list[Share], out: Path, maze: float | None) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    payload = {"tail_fraction": TAIL, "maze_reference_ratio": maze,
+    payload = {"tail_fraction": TAIL, "maze_reference_ratio": maze, "skill_kernel": skill_kernel_rows(),
                "runs": [{"run": s.run, "exp_name": s.exp_name, "env_id": s.env_id, "seed": s.seed,
                          "mmd_lambda": s.mmd_lambda, "mmd_skill_space": s.skill_space, "frames": s.frames,
                          **{k.removeprefix("charts/"): round(v, 6) for k, v in s.end.items()}} for s in shares]}
@@ -186,6 +205,18 @@ def report(shares: list[Share], out: Path, maze: float | None) -> None:
         lines.append(f"| {s.run} | {s.mmd_lambda:g} | {s.skill_space} | {s.frames:,} | {e['charts/r_entropy']:.3g} "
                      f"| {e['charts/r_mmd']:.3g} | {e['charts/r_entropy_std']:.3g} | "
                      f"{e['charts/lambda_r_mmd_std']:.3g} | {e['ratio']:.3g} |")
+    kern = skill_kernel_rows()
+    lines += ["", "## What the skill kernel can tell apart", "",
+              "The skill side of the MMD, `k(z, z') = exp(-|z - z'|^2 / (2 sigma^2))` at HUSD's bandwidths. URLB: two "
+              "independent 64-dim U[0,1] skills, scaled so that they lie sqrt(2) apart on average (mean and standard "
+              "deviation over 100,000 draws, numpy seed 0); a replay batch almost never holds two samples of one "
+              "skill. "
+              "Maze: 10 one-hot skills, two different ones exactly sqrt(2) apart, one pair in 10 the same skill. The "
+              "MMD grows with the contrast between the kernel of matching and of non-matching skills.", "",
+              "| bandwidth | URLB: kernel of two skills, mean | URLB: standard deviation | maze: two different skills "
+              "| maze: the same skill |", "|---|---|---|---|---|"]
+    lines += [f"| {r['bandwidth']:g} | {r['urlb_mean']:.3g} | {r['urlb_std']:.3g} | {r['maze_other_skill']:.3g} | "
+              f"{r['maze_same_skill']:g} |" for r in kern]
     (out / "mmd_share.md").write_text("\n".join(lines) + "\n")
 
     import matplotlib

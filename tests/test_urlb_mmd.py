@@ -103,3 +103,14 @@ def test_skills_picture_finds_the_script_of_a_suffixed_row():
     assert urlb_skills.script_of("husd_ddpg_lam100") == "husd_ddpg" and urlb_skills.script_of("cic_ddpg") == "cic_ddpg"
     with pytest.raises(ValueError, match="names none of the scripts"):
         urlb_skills.script_of("husd_ddpgx")
+
+
+def test_skill_kernel_of_scaled_uniform_skills_matches_its_closed_form():
+    """E|z - z'|^2 = 2 after scaling; at a bandwidth of 1 the kernel's mean is E exp(-D / 2), which for a sum of
+    64 iid terms is the 64th power of one term's expectation (computed here by quadrature)."""
+    rows = urlb_mmd.skill_kernel_rows(bandwidths=(1.0,), n=200_000)
+    u = (np.arange(4000) + 0.5) / 4000  # midpoint rule over (u1, u2) in [0, 1]^2
+    diff2 = (u[:, None] - u[None, :]) ** 2 * 12 / 64
+    one = np.exp(-diff2 / 2).mean()
+    assert rows[0]["urlb_mean"] == pytest.approx(one ** 64, rel=2e-3)
+    assert rows[0]["maze_other_skill"] == pytest.approx(np.exp(-1.0))
