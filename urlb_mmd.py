@@ -183,9 +183,29 @@ def skill_kernel_rows(bandwidths=BANDWIDTHS, skill_dim: int = 64, n: int = 100_0
     return rows
 
 
+RULE = ("the smallest lambda of the paper's range {1e2, 1e3, 1e4} at which, with the default raw skill side, the "
+        "MMD term varies within a batch at least as much as the entropy term (end-of-training ratio >= 1), as on "
+        "the maze at lambda 15")
+CANDIDATES = (1e2, 1e3, 1e4)
+
+
+def choose_lambda(shares: list[Share]) -> dict:
+    """RULE applied to the walker runs of the pilot: {"rule", "mmd_lambda" (None if no candidate qualifies),
+    "ratios" (candidate -> mean end-of-training ratio over seeds, raw skill side)}."""
+    ratios = {}
+    for lam in CANDIDATES:
+        vals = [s.end["ratio"] for s in shares if s.mmd_lambda == lam and s.skill_space == "raw"]
+        if vals:
+            ratios[lam] = float(np.mean(vals))
+    chosen = next((lam for lam in sorted(ratios) if ratios[lam] >= 1.0), None)
+    return {"rule": RULE, "mmd_lambda": chosen, "ratios": {f"{k:g}": round(v, 6) for k, v in ratios.items()}}
+
+
 def report(shares: list[Share], out: Path, maze: float | None) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    payload = {"tail_fraction": TAIL, "maze_reference_ratio": maze, "skill_kernel": skill_kernel_rows(),
+    choice = choose_lambda(shares)
+    payload = {"tail_fraction": TAIL, "maze_reference_ratio": maze, "choice": choice,
+               "skill_kernel": skill_kernel_rows(),
                "runs": [{"run": s.run, "exp_name": s.exp_name, "env_id": s.env_id, "seed": s.seed,
                          "mmd_lambda": s.mmd_lambda, "mmd_skill_space": s.skill_space, "frames": s.frames,
                          **{k.removeprefix("charts/"): round(v, 6) for k, v in s.end.items()}} for s in shares]}
@@ -205,6 +225,9 @@ def report(shares: list[Share], out: Path, maze: float | None) -> None:
         lines.append(f"| {s.run} | {s.mmd_lambda:g} | {s.skill_space} | {s.frames:,} | {e['charts/r_entropy']:.3g} "
                      f"| {e['charts/r_mmd']:.3g} | {e['charts/r_entropy_std']:.3g} | "
                      f"{e['charts/lambda_r_mmd_std']:.3g} | {e['ratio']:.3g} |")
+    lines += ["", f"Rule for HUSD's URLB setting: {RULE}. Ratios (raw skill side): "
+              + (", ".join(f"lambda {k}: {v:.3g}" for k, v in choice["ratios"].items()) or "none") + ". Chosen: "
+              + (f"lambda = {choice['mmd_lambda']:g}." if choice["mmd_lambda"] is not None else "none qualifies.")]
     kern = skill_kernel_rows()
     lines += ["", "## What the skill kernel can tell apart", "",
               "The skill side of the MMD, `k(z, z') = exp(-|z - z'|^2 / (2 sigma^2))` at HUSD's bandwidths. URLB: two "

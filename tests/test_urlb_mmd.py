@@ -114,3 +114,16 @@ def test_skill_kernel_of_scaled_uniform_skills_matches_its_closed_form():
     one = np.exp(-diff2 / 2).mean()
     assert rows[0]["urlb_mean"] == pytest.approx(one ** 64, rel=2e-3)
     assert rows[0]["maze_other_skill"] == pytest.approx(np.exp(-1.0))
+
+
+def test_the_rule_takes_the_smallest_candidate_whose_mmd_term_pulls_as_hard(tmp_path):
+    steps = np.arange(1000, 10001, 1000)
+    ent = np.full(len(steps), 0.5)
+    for lam, ratio, space in ((15.0, 0.1, "raw"), (100.0, 0.9, "raw"), (1000.0, 1.2, "raw"), (10000.0, 9.0, "raw"),
+                              (100.0, 5.0, "embedding")):
+        write_run(tmp_path / f"{lam:g}_{space}" / "seed0", lam, space, steps, ent, ratio * ent, frames=10000)
+    choice = urlb_mmd.choose_lambda(urlb_mmd.find_shares([tmp_path]))
+    assert choice["mmd_lambda"] == 1000.0  # 15 is outside the range; 100 falls short; embedding is not the default
+    assert choice["ratios"] == {"100": pytest.approx(0.9), "1000": pytest.approx(1.2), "10000": pytest.approx(9.0)}
+    write_run(tmp_path / "x" / "seed0", 1000.0, "raw", steps, ent, 0.2 * ent, frames=10000)  # seeds are averaged
+    assert urlb_mmd.choose_lambda(urlb_mmd.find_shares([tmp_path]))["mmd_lambda"] == 10000.0
