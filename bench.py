@@ -236,6 +236,16 @@ def _agent_and_batch(mod, env_id: str, obs_dim: int, act_dim: int):
     return args, agent, rb, rng
 
 
+def update_parts(agent, b: dict[str, torch.Tensor], gen: torch.Generator) -> dict[str, Callable[[], object]]:
+    """The parts of an agent's update as separate calls on one batch `b` (BeCL's update runs its representation
+    step three times, on three batches)."""
+    x = torch.cat([b["obs"], b["skill"]], 1)
+    next_x = torch.cat([b["next_obs"], b["skill"]], 1)
+    return {"representation": lambda: agent.update_representation(b), "reward": lambda: agent.intrinsic_reward(b),
+            "critic": lambda: agent.update_critic(x, b["action"], b["reward"], b["discount"], next_x, gen),
+            "actor": lambda: agent.update_actor(x, gen)}
+
+
 def bench_agents(reps: int = 15) -> None:
     import importlib
 
@@ -255,11 +265,11 @@ def bench_agents(reps: int = 15) -> None:
             gen = torch.Generator().manual_seed(0)
             batch = mod.to_torch(rb.sample(args.batch_size, rng), agent.device)
 
-            def update(mod=mod, agent=agent, rb=rb, rng=rng, gen=gen, args=args) -> None:
-                agent.update(mod.to_torch(rb.sample(args.batch_size, rng), agent.device), gen, True)
+            def update(agent=agent, rb=rb, rng=rng, gen=gen) -> None:  # the update training runs, sampling included
+                agent.update(rb, rng, gen, True)
 
             fns[f"{script}/update"] = update
-            for part, fn in agent.bench_parts(batch, gen).items():
+            for part, fn in update_parts(agent, batch, gen).items():
                 fns[f"{script}/{part}"] = fn
         m = interleaved_medians(fns, reps if size == "urlb" else 4 * reps)
         yardstick[size] = m.pop("yardstick/matmul")

@@ -13,7 +13,7 @@ Gaussian kernels `k(x, y) = exp(-||x - y||^2 / (2 sigma^2))`, evaluated for L ba
 
 Everything is plain torch (CPU or CUDA, float32 or float64) and keeps no global state. Inputs are
 validated; a wrong shape, an empty batch, a bad bandwidth or a NaN raises `ValueError`.
-See ../README.md "mmd.py" for the formulas and the benchmark.
+The formulas and their tests: docs/mmd.md; the costs: docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -317,6 +317,12 @@ def skill_mmd_reward(state_feat: Tensor, skill_feat: Tensor, indep_skill_feat: T
                          f"{N}, {skill_feat.shape[0]} and {indep_skill_feat.shape[0]}")
     _check_R(R, N, "cyclic")
     bw = _as_bandwidths(bandwidths, state_feat)
+    # What the vectorised code below computes, as plain loops (tests/test_mmd.py checks one against the other):
+    #     k(a, b) = exp(-||a - b||^2 / (2 sigma^2))
+    #     h(i, j) = k(s_i, s_j) * (k(z_i, z_j) + k(z'_i, z'_j) - k(z_i, z'_j) - k(z'_i, z_j))
+    #     for i in range(N):
+    #         r[i] = mean over sigma of sum(h(i, (i + q) % N) + h((i - q) % N, i) for q in 1..R) / (2 R)
+    # Each sample's 2R pairs: the R after it and the R before it on the cycle.
     with torch.no_grad():
         # (N, R), averaged over bandwidths: the product kernel is the Gaussian kernel of [s, z]
         h = _band_h(torch.cat([state_feat, skill_feat], 1), torch.cat([state_feat, indep_skill_feat], 1),

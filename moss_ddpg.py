@@ -1,7 +1,19 @@
 # docs and implementation details: docs/moss.md
 """MOSS (A Mixture Of SurpriSes, Zhao et al. 2022) on DDPG: CIC's representation and particle entropy, with each
 episode cut into an explore part (maximise the entropy) and a control part (minimise it), each with its own half
-of the skill vector; finetuning with skill selection, evaluation. One self-contained file."""
+of the skill vector; finetuning with skill selection, evaluation. One self-contained file.
+
+Where MOSS lives (the rest is CIC's script: `diff cic_ddpg.py moss_ddpg.py` shows MOSS's lines):
+- `sample_skill`, `part_steps`, `is_control`, `skill_for_step`, `control_rows`: the half skill layout and the
+  explore and control parts of an episode;
+- `Agent.intrinsic_reward`: +r_entropy on explore rows, -r_entropy on control rows, computed before the CPC step
+  (`Agent.representation_and_reward`); `mmd.particle_entropy_reward` (mmd.py:375-402) with
+  minus_mean.
+
+Read top to bottom: Args, the networks, the agent (this algorithm's steps first, then URLB's DDPG update),
+replay and skills, the loop (`main`), evaluation. Below the PLUMBING line (flag checks, run folders,
+snapshots and checkpoints, logging, errors) nothing is about the algorithm: a reader may stop there.
+"""
 
 from __future__ import annotations
 
@@ -32,6 +44,10 @@ SNAPSHOT_FORMAT = 1
 # flags that may change between a run and its --resume (they do not change what is computed)
 RUN_CONTROL_FLAGS = {"resume", "checkpoint_every", "progress", "threads", "track", "wandb_project_name",
                      "wandb_entity", "capture_video", "cuda", "run_dir"}
+ARCHITECTURE = ("hidden_dim", "skill_dim", "skill_type")
+"""flags a finetuning run takes from its snapshot (the shapes of the networks)"""
+LOG_EVERY = 1000
+"""updates between two logs of the losses and rewards (their means over these updates)"""
 
 
 @dataclass
@@ -151,102 +167,8 @@ class Args:
     is_maze: bool = field(default=False, init=False)
 
 
-def resolve(args: Args) -> tuple[Args, dict | None]:
-    """Validate the flags, load the snapshot when finetuning (before anything is built) and fill the
-    defaults that depend on the environment. Returns (args, snapshot or None). Raises ValueError or
-    FileNotFoundError with a message for bad input."""
-    name = args.env_id.lower()
-    args.is_maze = name in maze_env.LAYOUTS
-    if not args.is_maze:
-        import urlb_env
-
-        valid = list(maze_env.LAYOUTS) + list(urlb_env.DOMAINS) + list(urlb_env.TASKS)
-        if name not in valid:
-            raise ValueError(f"unknown env_id {args.env_id!r}; allowed: {', '.join(valid)}")
-        if args.mode == "finetune" and name not in urlb_env.TASKS:
-            raise ValueError(f"finetuning needs a URLB task, got {args.env_id!r}; allowed: {', '.join(urlb_env.TASKS)}")
-    elif args.mode == "finetune":
-        raise ValueError("the maze has no extrinsic reward to finetune on; finetune on a URLB task (e.g. walker_run)")
-    args.env_id = name
-    snapshot = None
-    if args.from_scratch:  # the control: nothing pretrained, no skills
-        if args.mode != "finetune" or args.snapshot_path:
-            raise ValueError("--from-scratch is the finetuning control: use it with --mode finetune and without "
-                             "--snapshot-path")
-        if args.skill_dim not in (None, 0):
-            raise ValueError(f"--from-scratch has no skills; drop --skill-dim={args.skill_dim}")
-        if args.exp_name == Path(__file__).stem:
-            args.exp_name = "ddpg"
-        args.skill_dim, args.skill_type = 0, "none"
-    elif args.mode == "finetune":
-        if not args.snapshot_path:
-            raise ValueError("--mode finetune needs --snapshot-path PATH (a snapshot_<frames>.pt written by "
-                             "pretraining), or --from-scratch for the control")
-        snapshot = load_snapshot(args.snapshot_path, args)
-        for k in ("hidden_dim", "skill_dim", "skill_type"):  # the architecture comes from the snapshot
-            given, stored = getattr(args, k), snapshot["args"][k]
-            if given not in (None, "auto") and given != stored:
-                raise ValueError(f"--{k.replace('_', '-')}={given} disagrees with the snapshot's {stored}")
-            setattr(args, k, stored)
-    big = not args.is_maze
-    if args.num_train_frames is None:
-        args.num_train_frames = 100_000 if args.mode == "finetune" else 2_000_000 if big else 125_000
-    if args.batch_size is None:
-        args.batch_size = 1024 if big else 128
-    if args.hidden_dim is None:
-        args.hidden_dim = 1024 if big else 128
-    if args.skill_type == "auto":
-        args.skill_type = "uniform" if big else "onehot"
-    if args.skill_dim is None:
-        args.skill_dim = 32 if args.skill_type == "uniform" else 20
-    if not args.from_scratch and (args.skill_dim < 2 or args.skill_dim % 2):
-        raise ValueError(f"--skill-dim must be even (two halves, one per mode), got {args.skill_dim}")
-    if not (args.partitions >= 1 and math.isfinite(args.partitions)):
-        raise ValueError(f"--partitions must be >= 1 (parts of an episode), got {args.partitions}")
-    if args.skill_type == "uniform" and not args.from_scratch and args.num_sweep_skills < 2:
-        raise ValueError(f"--num-sweep-skills must be >= 2 (one value per half), got {args.num_sweep_skills}")
-    positive = {"num_train_frames": args.num_train_frames, "batch_size": args.batch_size,
-                "hidden_dim": args.hidden_dim, "skill_dim": args.skill_dim, "nstep": args.nstep,
-                "update_every_steps": args.update_every_steps, "num_eval_episodes": args.num_eval_episodes,
-                "eval_every_frames": args.eval_every_frames, "update_skill_every_step": args.update_skill_every_step,
-                "buffer_size": args.buffer_size, "num_sweep_skills": args.num_sweep_skills,
-                "sweep_steps_per_skill": args.sweep_steps_per_skill, "knn_k": args.knn_k,
-                "num_eval_trajectories": args.num_eval_trajectories}
-    if args.from_scratch:
-        del positive["skill_dim"]  # the control has none
-    bad = [f"--{k.replace('_', '-')}={v}" for k, v in positive.items() if v < 1]
-    if bad or args.num_seed_frames < 0 or args.checkpoint_every < 0:
-        bad = ", ".join(bad) or "--num-seed-frames / --checkpoint-every (>= 0)"
-        raise ValueError(f"these flags must be positive integers: {bad}")
-    # the DDPG core's hidden x hidden layers (the actor's, two Q heads with gradients and Adam's two moments, their
-    # two targets): a lower bound of what the networks need, checked before anything is allocated
-    need, ram = 14 * 4 * args.hidden_dim**2, os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    if need > ram:
-        raise ValueError(f"--hidden-dim {args.hidden_dim} needs at least {need / 2**30:,.0f} GiB for its networks, "
-                         f"more than this machine's {ram / 2**30:.0f} GiB of memory")
-    if args.batch_size < 8:
-        raise ValueError(f"--batch-size must be >= 8 for the kNN estimate, got {args.batch_size}")
-    if args.knn_k >= args.batch_size:
-        raise ValueError(f"--knn-k must be below --batch-size ({args.batch_size}), got {args.knn_k}")
-    if not (0 < args.gamma <= 1 and 0 < args.critic_target_tau <= 1 and args.lr > 0 and args.stddev >= 0):
-        raise ValueError("need 0 < gamma <= 1, 0 < critic-target-tau <= 1, lr > 0 and stddev >= 0")
-    args.run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{args.mode}"
-    return args, snapshot
-
-
 # ---------------------------------------------------------------------------------------------
-# Environments
-# ---------------------------------------------------------------------------------------------
-def make_env(args: Args, seed: int, video_dir: Path | None = None):
-    if args.is_maze:
-        return maze_env.MazeEnv(args.env_id)
-    import urlb_env
-
-    return urlb_env.make_env(args.env_id, seed, capture_video=video_dir is not None, video_dir=video_dir)
-
-
-# ---------------------------------------------------------------------------------------------
-# Networks (URLB's DDPG for states; CIC's representation)
+# Networks: URLB's DDPG for states
 # ---------------------------------------------------------------------------------------------
 def weight_init(m: nn.Module) -> None:
     if isinstance(m, nn.Linear):
@@ -283,6 +205,20 @@ class Critic(nn.Module):
         return self.q1(h), self.q2(h)
 
 
+def explore(mu: torch.Tensor, std: float, gen: torch.Generator, clip: float | None = None) -> torch.Tensor:
+    """mu + N(0, std^2) noise (clipped to +-clip when given), clamped to [-1 + 1e-6, 1 - 1e-6] straight-through,
+    as URLB's TruncatedNormal: the value is clamped, the gradient passes as if it were not, so a sample pushed
+    past the bound still tells the actor which way to move."""
+    noise = torch.randn(mu.shape, generator=gen, device=mu.device) * std
+    if clip is not None:
+        noise = noise.clamp(-clip, clip)
+    x = mu + noise
+    return x - x.detach() + x.detach().clamp(-1.0 + 1e-6, 1.0 - 1e-6)
+
+
+# ---------------------------------------------------------------------------------------------
+# Networks: CIC's representation
+# ---------------------------------------------------------------------------------------------
 class CIC(nn.Module):
     """g = state_net (obs -> skill_dim), skill_net (query), pred_net (key from g(s), g(s'))."""
 
@@ -305,15 +241,112 @@ def cpc_loss(query: torch.Tensor, key: torch.Tensor, temperature: float) -> torc
     return F.cross_entropy(logits, torch.arange(len(logits), device=logits.device))
 
 
-def explore(mu: torch.Tensor, std: float, gen: torch.Generator, clip: float | None = None) -> torch.Tensor:
-    """mu + N(0, std^2) noise (clipped to +-clip when given), clamped to [-1 + 1e-6, 1 - 1e-6] straight-through,
-    as URLB's TruncatedNormal: the value is clamped, the gradient passes as if it were not, so a sample pushed
-    past the bound still tells the actor which way to move."""
-    noise = torch.randn(mu.shape, generator=gen, device=mu.device) * std
-    if clip is not None:
-        noise = noise.clamp(-clip, clip)
-    x = mu + noise
-    return x - x.detach() + x.detach().clamp(-1.0 + 1e-6, 1.0 - 1e-6)
+# ---------------------------------------------------------------------------------------------
+# The agent: MOSS's reward and CIC's representation step, then URLB's DDPG update
+# ---------------------------------------------------------------------------------------------
+class Agent:
+    """URLB's DDPG agent for states with CIC's representation and MOSS's reward. `update` runs, on a replay
+    batch, the intrinsic reward, the representation step, the critic step, the actor step and the target update."""
+
+    def __init__(self, args: Args, obs_dim: int, act_dim: int, device: torch.device):
+        self.args, self.device = args, device
+        inp = obs_dim + args.skill_dim
+        self.actor = Actor(inp, act_dim, args.hidden_dim).to(device)
+        self.critic = Critic(inp, act_dim, args.hidden_dim).to(device)
+        self.critic_target = Critic(inp, act_dim, args.hidden_dim).to(device)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.cic = CIC(obs_dim, args.skill_dim or 1, args.hidden_dim).to(device)  # (the control: unused, width 1)
+        self.rms = mmd.RunningMeanStd().to(device)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=args.lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=args.lr, fused=True)
+        self.cic_opt = torch.optim.Adam(self.cic.parameters(), lr=args.lr, fused=True)
+
+    def update_representation(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
+        query, key = self.cic(b["obs"], b["next_obs"], b["skill"])
+        loss = cpc_loss(query, key, self.args.cpc_temperature)
+        self.cic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.cic_opt.step()
+        return loss.detach()
+
+    @torch.no_grad()
+    def intrinsic_reward(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """(B, 1) r = +r_entropy on explore rows, -r_entropy on control rows (MOSS), and metrics. r_entropy: the
+        k nearest g(s') of each g(s) in the whole batch (both modes), one running mean and variance."""
+        a = self.args
+        g, gn = self.cic.state_net(b["obs"]), self.cic.state_net(b["next_obs"])  # s' = the n-step next observation
+        r_ent = mmd.particle_entropy_reward(gn, g, a.knn_k, self.rms if a.knn_rms else None, a.knn_clip,
+                                            minus_mean=a.knn_minus_mean)
+        control = control_rows(b["skill"])
+        r = torch.where(control, -r_ent, r_ent)
+        metrics = {"charts/r_entropy": r_ent.mean(), "charts/r_entropy_std": r_ent.std(),
+                   "charts/control_fraction": control.float().mean()}
+        return r.unsqueeze(1), metrics
+
+    def representation_and_reward(self, rb: ReplayBuffer, rng: np.random.Generator) -> tuple[dict, torch.Tensor, dict]:
+        """The pretraining part of an update: a replay batch, the reward with the representation before its step
+        (as MOSS computes it), then one CPC step. Returns (batch, (B, 1) reward, metrics)."""
+        b = to_torch(rb.sample(self.args.batch_size, rng), self.device)
+        reward, reward_metrics = self.intrinsic_reward(b)
+        m = {"losses/cpc_loss": self.update_representation(b)}
+        return b, reward, {**m, **reward_metrics}
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, skill: np.ndarray, gen: torch.Generator, explore_: bool) -> np.ndarray:
+        x = torch.as_tensor(np.concatenate([obs, skill], -1), device=self.device).unsqueeze(0)
+        mu = self.actor(x)
+        return (explore(mu, self.args.stddev, gen) if explore_ else mu)[0].cpu().numpy()
+
+    def update_critic(self, x, action, reward, discount, next_x, gen) -> tuple[torch.Tensor, torch.Tensor]:
+        with torch.no_grad():
+            next_action = explore(self.actor(next_x), self.args.stddev, gen, self.args.stddev_clip)
+            target_q = reward + discount * torch.min(*self.critic_target(next_x, next_action))
+        q1, q2 = self.critic(x, action)
+        loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+        return loss.detach(), q1.detach().mean()
+
+    def update_actor(self, x, gen) -> torch.Tensor:
+        action = explore(self.actor(x), self.args.stddev, gen, self.args.stddev_clip)
+        self.critic.requires_grad_(False)  # gradients flow through the critic to the action only
+        loss = -torch.min(*self.critic(x, action)).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic.requires_grad_(True)
+        self.actor_opt.step()
+        return loss.detach()
+
+    def update(self, rb: ReplayBuffer, rng: np.random.Generator, gen: torch.Generator,
+               intrinsic: bool) -> dict[str, torch.Tensor]:
+        """One agent update: in pretraining `representation_and_reward`, in finetuning a batch and its task reward;
+        then the critic, the actor and the target. Returns detached metrics (tensors: no host sync)."""
+        if intrinsic:
+            b, reward, m = self.representation_and_reward(rb, rng)
+        else:
+            b = to_torch(rb.sample(self.args.batch_size, rng), self.device)
+            reward, m = b["reward"], {}
+        m["charts/batch_reward"] = reward.mean()
+        x = torch.cat([b["obs"], b["skill"]], 1)
+        next_x = torch.cat([b["next_obs"], b["skill"]], 1)
+        m["losses/critic_loss"], m["losses/q_values"] = self.update_critic(x, b["action"], reward, b["discount"],
+                                                                          next_x, gen)
+        m["losses/actor_loss"] = self.update_actor(x, gen)
+        with torch.no_grad():
+            for p, pt in zip(self.critic.parameters(), self.critic_target.parameters(), strict=True):
+                pt.lerp_(p, self.args.critic_target_tau)
+        return m
+
+    def modules(self) -> dict[str, nn.Module | torch.optim.Optimizer]:
+        """Everything with a state: what a checkpoint saves."""
+        return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target, "cic": self.cic,
+                "rms": self.rms, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt, "cic_opt": self.cic_opt}
+
+    def pretrained(self) -> dict[str, dict]:
+        """What a snapshot keeps: the actor, the critic and the representation."""
+        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "cic": self.cic.state_dict(),
+                "rms": self.rms.state_dict()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -377,6 +410,8 @@ class ReplayBuffer:
         return {"obs": self.obs[idx], "action": self.action[idx], "reward": reward[:, None],
                 "discount": np.full((n, 1), self.gamma**self.nstep, dtype=np.float32),
                 "next_obs": self.obs[(idx + self.nstep) % self.capacity], "skill": self.skill[idx],
+                # HUSD's independent skills; every script draws them, so that all five consume the same
+                # random stream (husd_ddpg.py --mmd-lambda 0 is cic_ddpg.py bit for bit)
                 "indep_skill": self.skill[self._indices(n, rng)]}
 
     def state_dict(self) -> dict:
@@ -391,6 +426,10 @@ class ReplayBuffer:
         self.skill[:n], self.valid[:n], self.t_in_episode[:n] = d["skill"], d["valid"], d["t"]
         self.ptr, self.size, self._t = d["ptr"], n, d["_t"]
         self._n_valid = int(self.valid[:n].sum())
+
+
+def to_torch(batch: dict[str, np.ndarray], device: torch.device) -> dict[str, torch.Tensor]:
+    return {k: torch.as_tensor(v, device=device) for k, v in batch.items()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -419,6 +458,15 @@ def is_control(args: Args, t: int, episode_steps: int) -> bool:
     return bool(t // part_steps(args, episode_steps) % 2)
 
 
+def skill_for_step(args: Args, rng: np.random.Generator, skill: np.ndarray, t: int, episode_steps: int) -> np.ndarray:
+    """Pretraining's skill at step t of an episode: a new one, in the half of the step's mode, at its start, every
+    update_skill_every_step steps and at every switch of mode."""
+    if t % args.update_skill_every_step == 0 or t % part_steps(args, episode_steps) == 0:
+        return sample_skill(args, rng, control=is_control(args, t, episode_steps))
+    return skill
+
+
+
 def control_rows(skill: torch.Tensor) -> torch.Tensor:
     """(B,) True for the rows of the control mode: their skill's first half is zero (the layout of sample_skill)."""
     return (skill[:, : skill.shape[1] // 2] == 0).all(1)
@@ -440,153 +488,151 @@ def sweep_skills(args: Args) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# Snapshots and checkpoints
+# The loop
 # ---------------------------------------------------------------------------------------------
-def atomic_save(obj: dict, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+def main(args: Args) -> dict:
+    """One pretraining or finetuning run, from the start or (--resume) from its checkpoint; returns done.json."""
+    args, snapshot = resolve(args)
+    run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.run_name
+    if args.resume and (run_dir / "done.json").exists():
+        print(f"{run_dir} is already complete (done.json); nothing to do")
+        return json.loads((run_dir / "done.json").read_text())
+    checkpoint = open_run_dir(args, run_dir)  # what a --resume continues from, or None
 
+    device = seed_everything(args)
+    env = make_env(args, args.seed)
+    eval_env = None if args.is_maze else make_env(args, args.seed + 10_000,
+                                                  video_dir=run_dir / "videos" if args.capture_video else None)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    agent = Agent(args, obs_dim, act_dim, device)
+    if snapshot is not None:
+        load_pretrained(agent, snapshot, args, obs_dim, act_dim)
+    rb = ReplayBuffer(min(args.buffer_size, args.num_train_frames + args.num_train_frames // 10 + 10), obs_dim,
+                      act_dim, args.skill_dim, args.nstep, args.gamma)
+    candidates = sweep_skills(args) if args.mode == "finetune" else np.zeros((0, args.skill_dim), np.float32)
+    loop = LoopState.start(args, device, len(candidates))  # counters, random streams, sweep scores
+    if checkpoint is not None:
+        restore_checkpoint(checkpoint, agent, rb, loop, env, eval_env)
+    log = RunLog(args, run_dir, device, resumed_at=None if checkpoint is None else loop.step)
 
-def load_snapshot(path: str, args: Args) -> dict:
-    """Read and check a pretraining snapshot before anything else is built. Raises a clear error for a
-    missing or corrupt file, another algorithm, or another domain."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"no snapshot at {p} (pretraining writes runs/<run>/snapshot_<frames>.pt)")
-    try:
-        snap = torch.load(p, map_location="cpu", weights_only=False)
-    except Exception as e:
-        raise ValueError(f"{p} is not a readable snapshot (corrupt or truncated?): {e}") from e
-    if not isinstance(snap, dict) or snap.get("format") != SNAPSHOT_FORMAT or "actor" not in snap:
-        raise ValueError(f"{p} is not a snapshot written by these scripts (format {SNAPSHOT_FORMAT})")
-    if snap["exp_name"] != args.exp_name:
-        raise ValueError(f"{p} was pretrained by {snap['exp_name']!r}, not {args.exp_name!r}: finetune it with "
-                         f"{snap['exp_name']}.py")
-    import urlb_env
+    intrinsic = args.mode == "pretrain"
+    sweep_len = len(candidates) * args.sweep_steps_per_skill
+    episode_steps = env.unwrapped.max_episode_steps
+    bar = tqdm(total=args.num_train_frames, initial=loop.step, disable=not args.progress, desc=args.run_name,
+               dynamic_ncols=True)
+    start_time, start_step = time.time(), loop.step
+    obs, _ = env.reset(seed=args.seed if checkpoint is None else None)
+    skill = np.zeros(args.skill_dim, dtype=np.float32)  # set at the first step
+    ep_return, ep_len, first = 0.0, 0, True
+    while loop.step < args.num_train_frames:
+        # skill: pretraining draws them (a new one every update_skill_every_step steps); finetuning tries the
+        # candidates one after the other, then keeps the best
+        if args.mode == "pretrain":
+            skill = skill_for_step(args, loop.rng, skill, ep_len, episode_steps)
+        elif loop.step < sweep_len:
+            skill = candidates[loop.step // args.sweep_steps_per_skill]
+        elif loop.chosen_skill is None and len(candidates) > 0:
+            choose_skill(candidates, loop, log, bar)
+        if loop.chosen_skill is not None:
+            skill = loop.chosen_skill
 
-    domain = urlb_env.domain_of(args.env_id)
-    if snap["domain"] != domain:
-        raise ValueError(f"{p} was pretrained on the {snap['domain']!r} domain; {args.env_id!r} belongs to {domain!r}")
-    return snap
-
-
-def git_commit() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True,
-                             timeout=5)
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
-
-
-# ---------------------------------------------------------------------------------------------
-# The agent's three steps: representation, intrinsic reward, RL update
-# ---------------------------------------------------------------------------------------------
-class Agent:
-    def __init__(self, args: Args, obs_dim: int, act_dim: int, device: torch.device):
-        self.args, self.device = args, device
-        inp = obs_dim + args.skill_dim
-        self.actor = Actor(inp, act_dim, args.hidden_dim).to(device)
-        self.critic = Critic(inp, act_dim, args.hidden_dim).to(device)
-        self.critic_target = Critic(inp, act_dim, args.hidden_dim).to(device)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.cic = CIC(obs_dim, args.skill_dim or 1, args.hidden_dim).to(device)  # (the control: unused, width 1)
-        self.rms = mmd.RunningMeanStd().to(device)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=args.lr, fused=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=args.lr, fused=True)
-        self.cic_opt = torch.optim.Adam(self.cic.parameters(), lr=args.lr, fused=True)
-
-    def modules(self) -> dict[str, nn.Module | torch.optim.Optimizer]:
-        return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target, "cic": self.cic,
-                "rms": self.rms, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt, "cic_opt": self.cic_opt}
-
-    @torch.no_grad()
-    def act(self, obs: np.ndarray, skill: np.ndarray, gen: torch.Generator, explore_: bool) -> np.ndarray:
-        x = torch.as_tensor(np.concatenate([obs, skill], -1), device=self.device).unsqueeze(0)
-        mu = self.actor(x)
-        return (explore(mu, self.args.stddev, gen) if explore_ else mu)[0].cpu().numpy()
-
-    def update_representation(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
-        query, key = self.cic(b["obs"], b["next_obs"], b["skill"])
-        loss = cpc_loss(query, key, self.args.cpc_temperature)
-        self.cic_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.cic_opt.step()
-        return loss.detach()
-
-    @torch.no_grad()
-    def intrinsic_reward(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """(B, 1) r = +r_entropy on explore rows, -r_entropy on control rows (MOSS), and metrics. r_entropy: the
-        k nearest g(s') of each g(s) in the whole batch (both modes), one running mean and variance."""
-        a = self.args
-        g, gn = self.cic.state_net(b["obs"]), self.cic.state_net(b["next_obs"])  # s' = the n-step next observation
-        r_ent = mmd.particle_entropy_reward(gn, g, a.knn_k, self.rms if a.knn_rms else None, a.knn_clip,
-                                            minus_mean=a.knn_minus_mean)
-        control = control_rows(b["skill"])
-        r = torch.where(control, -r_ent, r_ent)
-        metrics = {"charts/r_entropy": r_ent.mean(), "charts/r_entropy_std": r_ent.std(),
-                   "charts/control_fraction": control.float().mean()}
-        return r.unsqueeze(1), metrics
-
-    def update_critic(self, x, action, reward, discount, next_x, gen) -> tuple[torch.Tensor, torch.Tensor]:
-        with torch.no_grad():
-            next_action = explore(self.actor(next_x), self.args.stddev, gen, self.args.stddev_clip)
-            target_q = reward + discount * torch.min(*self.critic_target(next_x, next_action))
-        q1, q2 = self.critic(x, action)
-        loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
-        self.critic_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.critic_opt.step()
-        return loss.detach(), q1.detach().mean()
-
-    def update_actor(self, x, gen) -> torch.Tensor:
-        action = explore(self.actor(x), self.args.stddev, gen, self.args.stddev_clip)
-        self.critic.requires_grad_(False)  # gradients flow through the critic to the action only
-        loss = -torch.min(*self.critic(x, action)).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.critic.requires_grad_(True)
-        self.actor_opt.step()
-        return loss.detach()
-
-    def update(self, b: dict[str, torch.Tensor], gen: torch.Generator, intrinsic: bool) -> dict[str, torch.Tensor]:
-        """One agent update: intrinsic reward, representation, critic, actor, target. Returns detached
-        metrics (tensors: no host sync)."""
-        m = {}
-        if intrinsic:
-            reward, reward_metrics = self.intrinsic_reward(b)  # as MOSS: with the representation before its step
-            m["losses/cpc_loss"] = self.update_representation(b)
-            m.update(reward_metrics)
+        # act: uniformly random while seeding (pretraining, finetuning without a sweep), otherwise the policy
+        if loop.step < args.num_seed_frames and (args.mode == "pretrain" or sweep_len == 0):
+            action = loop.rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
         else:
-            reward = b["reward"]
-        m["charts/batch_reward"] = reward.mean()
-        x = torch.cat([b["obs"], b["skill"]], 1)
-        next_x = torch.cat([b["next_obs"], b["skill"]], 1)
-        m["losses/critic_loss"], m["losses/q_values"] = self.update_critic(x, b["action"], reward, b["discount"],
-                                                                          next_x, gen)
-        m["losses/actor_loss"] = self.update_actor(x, gen)
-        with torch.no_grad():
-            for p, pt in zip(self.critic.parameters(), self.critic_target.parameters(), strict=True):
-                pt.lerp_(p, self.args.critic_target_tau)
-        return m
+            action = agent.act(obs, skill, loop.gen, explore_=True)
+        next_obs, reward, term, trunc, _ = env.step(action)
+        rb.add(obs, action, float(reward), skill, first)
+        if loop.step < sweep_len:
+            loop.sweep_scores[loop.step // args.sweep_steps_per_skill] += float(reward) / args.sweep_steps_per_skill
+        obs, ep_return, ep_len, first = next_obs, ep_return + float(reward), ep_len + 1, False
+        loop.step += 1
+        bar.update(1)
 
-    def bench_parts(self, b: dict[str, torch.Tensor], gen: torch.Generator) -> dict:
-        """The parts of `update` as separate calls, for bench.py."""
-        x = torch.cat([b["obs"], b["skill"]], 1)
-        next_x = torch.cat([b["next_obs"], b["skill"]], 1)
-        return {"representation": lambda: self.update_representation(b), "reward": lambda: self.intrinsic_reward(b),
-                "critic": lambda: self.update_critic(x, b["action"], b["reward"], b["discount"], next_x, gen),
-                "actor": lambda: self.update_actor(x, gen)}
+        # update: one every update_every_steps steps after seeding; metrics summed on the device, logged as means
+        if loop.step >= args.num_seed_frames and loop.step % args.update_every_steps == 0 and rb.num_valid() > 0:
+            for k, v in agent.update(rb, loop.rng, loop.gen, intrinsic).items():
+                loop.sums[k] = loop.sums[k] + v if k in loop.sums else v.clone()
+            loop.n_updates += 1
+            if loop.n_updates % LOG_EVERY == 0:
+                check_finite(loop.sums, loop.step)
+                for k, v in loop.sums.items():
+                    log.scalar(k, float(v) / LOG_EVERY, loop.step)
+                loop.sums = {}
+                log.scalar("charts/SPS", int((loop.step - start_step) / (time.time() - start_time)), loop.step)
+
+        # evaluation and snapshots before a checkpoint of the same step, so that a resumed run never skips them
+        if not args.is_maze and loop.step % args.eval_every_frames == 0:
+            evaluate_and_log(agent, eval_env, args, loop, log, bar)
+        if not args.is_maze and intrinsic and loop.step in args.snapshot_frames and loop.step < args.num_train_frames:
+            save_snapshot(agent, args, obs_dim, act_dim, loop.step, run_dir)
+
+        # episode end: the final observation closes the episode in the buffer; checkpoints fall here
+        if term or trunc:
+            rb.add(obs, None, 0.0, skill, False)
+            log.scalar("charts/episodic_return", ep_return, loop.step)
+            log.scalar("charts/episodic_length", ep_len, loop.step)
+            loop.episode += 1
+            if loop.next_ckpt is not None and loop.next_ckpt <= loop.step < args.num_train_frames:
+                loop.next_ckpt += args.checkpoint_every * max(1, (loop.step - loop.next_ckpt) // args.checkpoint_every
+                                                              + 1)
+                check_finite(loop.sums, loop.step)  # never checkpoint a diverged run: the last good checkpoint stays
+                save_checkpoint(run_dir, args, agent, rb, loop, env, eval_env, time.time() - start_time)
+            obs, _ = env.reset()
+            ep_return, ep_len, first = 0.0, 0, True
+    bar.close()
+    check_finite(loop.sums, loop.step)
+
+    # time_s: the whole run across resumes (None if an earlier process did not record its share)
+    this_process = time.time() - start_time
+    result: dict = {"frames": loop.step, "time_s": None if loop.elapsed_s is None else loop.elapsed_s + this_process,
+                    "time_s_this_process": this_process, "eval_time_s": loop.eval_s}
+    if args.mode == "pretrain":
+        save_snapshot(agent, args, obs_dim, act_dim, loop.step, run_dir)
+    if args.is_maze:
+        result.update(maze_report(agent, args, run_dir))
+        print(f"coverage (bins 0.5 / 0.1): {result['coverage_0.5']:.3f} / {result['coverage_0.1']:.3f}; skill accuracy "
+              f"from final states {result['final_state_accuracy']:.3f}, from trajectories "
+              f"{result['trajectory_accuracy']:.3f} (chance {result['chance']:.3f}); picture: {run_dir / 'skills.png'}")
+    elif loop.step % args.eval_every_frames != 0:
+        evaluate_and_log(agent, eval_env, args, loop, log, bar)
+    env.close()
+    if eval_env is not None:
+        eval_env.close()  # writes the video of the last evaluation episode
+    log.close()
+    atomic_write_json(run_dir / "done.json", result)
+    (run_dir / "checkpoint.pt").unlink(missing_ok=True)  # complete: snapshots and the logs hold what is needed
+    return result
 
 
-def to_torch(batch: dict[str, np.ndarray], device: torch.device) -> dict[str, torch.Tensor]:
-    return {k: torch.as_tensor(v, device=device) for k, v in batch.items()}
+def choose_skill(candidates: np.ndarray, loop: LoopState, log: RunLog, bar: tqdm) -> None:
+    """The end of the finetuning sweep: keep the candidate with the best mean reward per step."""
+    best = int(np.argmax(loop.sweep_scores))
+    loop.chosen_skill = candidates[best]
+    for k, v in enumerate(loop.sweep_scores):
+        log.scalar("charts/skill_sweep_reward", v, k)
+    log.scalar("charts/chosen_skill_index", best, loop.step)
+    bar.write(f"skill sweep: best of {len(candidates)} is #{best} (mean reward {loop.sweep_scores[best]:.4f})")
 
 
 # ---------------------------------------------------------------------------------------------
 # Evaluation
 # ---------------------------------------------------------------------------------------------
+def evaluate_and_log(agent: Agent, env, args: Args, loop: LoopState, log: RunLog, bar: tqdm) -> None:
+    """Evaluate at the loop's frame, with evaluation's own random streams (evaluating never changes training),
+    and write the row of eval.csv."""
+    t0 = time.time()
+
+    def skill_fn():
+        return loop.chosen_skill if loop.chosen_skill is not None else sample_skill(args, loop.rng_eval)
+
+    ret = evaluate(agent, env, args, skill_fn, loop.gen_eval)
+    score = ret / log.expert
+    log.eval_row(loop.step, ret, score)
+    bar.write(f"frame {loop.step}: eval return {ret:.1f} (normalised {score:.3f})")
+    loop.eval_s = None if loop.eval_s is None else loop.eval_s + time.time() - t0
+
+
 def evaluate(agent: Agent, env, args: Args, skill_fn, gen: torch.Generator) -> float:
     """Mean return of `num_eval_episodes` deterministic episodes; `skill_fn()` gives each episode's skill."""
     returns = []
@@ -648,23 +694,130 @@ def maze_report(agent: Agent, args: Args, run_dir: Path) -> dict:
     return metrics
 
 
+# =============================================================================================
+# PLUMBING: flag checks, run folders, snapshots and checkpoints, logging, errors. Nothing below is
+# about the algorithm; a reader of the algorithm may stop here.
+# =============================================================================================
+
+
 # ---------------------------------------------------------------------------------------------
-# Main
+# Plumbing: flags
 # ---------------------------------------------------------------------------------------------
-def main(args: Args) -> dict:
-    """Run one pretraining or finetuning run; returns the final metrics."""
-    args, snapshot = resolve(args)
-    run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.run_name
+def resolve(args: Args) -> tuple[Args, dict | None]:
+    """Validate the flags, load the snapshot when finetuning (before anything is built) and fill the
+    defaults that depend on the environment. Returns (args, snapshot or None). Raises ValueError or
+    FileNotFoundError with a message for bad input."""
+    name = args.env_id.lower()
+    args.is_maze = name in maze_env.LAYOUTS
+    if not args.is_maze:
+        import urlb_env
+
+        valid = list(maze_env.LAYOUTS) + list(urlb_env.DOMAINS) + list(urlb_env.TASKS)
+        if name not in valid:
+            raise ValueError(f"unknown env_id {args.env_id!r}; allowed: {', '.join(valid)}")
+        if args.mode == "finetune" and name not in urlb_env.TASKS:
+            raise ValueError(f"finetuning needs a URLB task, got {args.env_id!r}; allowed: {', '.join(urlb_env.TASKS)}")
+    elif args.mode == "finetune":
+        raise ValueError("the maze has no extrinsic reward to finetune on; finetune on a URLB task (e.g. walker_run)")
+    args.env_id = name
+    snapshot = None
+    if args.from_scratch:  # the control: nothing pretrained, no skills
+        if args.mode != "finetune" or args.snapshot_path:
+            raise ValueError("--from-scratch is the finetuning control: use it with --mode finetune and without "
+                             "--snapshot-path")
+        if args.skill_dim not in (None, 0):
+            raise ValueError(f"--from-scratch has no skills; drop --skill-dim={args.skill_dim}")
+        if args.exp_name == Path(__file__).stem:
+            args.exp_name = "ddpg"
+        args.skill_dim, args.skill_type = 0, "none"
+    elif args.mode == "finetune":
+        if not args.snapshot_path:
+            raise ValueError("--mode finetune needs --snapshot-path PATH (a snapshot_<frames>.pt written by "
+                             "pretraining), or --from-scratch for the control")
+        snapshot = load_snapshot(args.snapshot_path, args)
+        for k in ARCHITECTURE:  # the architecture comes from the snapshot
+            given, stored = getattr(args, k), snapshot["args"][k]
+            if given not in (None, "auto") and given != stored:
+                raise ValueError(f"--{k.replace('_', '-')}={given} disagrees with the snapshot's {stored}")
+            setattr(args, k, stored)
+    big = not args.is_maze
+    if args.num_train_frames is None:
+        args.num_train_frames = 100_000 if args.mode == "finetune" else 2_000_000 if big else 125_000
+    if args.batch_size is None:
+        args.batch_size = 1024 if big else 128
+    if args.hidden_dim is None:
+        args.hidden_dim = 1024 if big else 128
+    check_positive({"num_train_frames": args.num_train_frames, "batch_size": args.batch_size,
+                    "hidden_dim": args.hidden_dim, "nstep": args.nstep, "update_every_steps": args.update_every_steps,
+                    "num_eval_episodes": args.num_eval_episodes, "eval_every_frames": args.eval_every_frames,
+                    "buffer_size": args.buffer_size, "num_eval_trajectories": args.num_eval_trajectories})
+    if args.num_seed_frames < 0 or args.checkpoint_every < 0:
+        raise ValueError("these flags must be positive integers: --num-seed-frames / --checkpoint-every (>= 0)")
+    # the DDPG core's hidden x hidden layers (the actor's, two Q heads with gradients and Adam's two moments, their
+    # two targets): a lower bound of what the networks need, checked before anything is allocated
+    need, ram = 14 * 4 * args.hidden_dim**2, os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > ram:
+        raise ValueError(f"--hidden-dim {args.hidden_dim} needs at least {need / 2**30:,.0f} GiB for its networks, "
+                         f"more than this machine's {ram / 2**30:.0f} GiB of memory")
+    if not (0 < args.gamma <= 1 and 0 < args.critic_target_tau <= 1 and args.lr > 0 and args.stddev >= 0):
+        raise ValueError("need 0 < gamma <= 1, 0 < critic-target-tau <= 1, lr > 0 and stddev >= 0")
+    resolve_algorithm(args)
+    args.run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{args.mode}"
+    return args, snapshot
+
+
+def check_positive(flags: dict[str, int]) -> None:
+    bad = [f"--{k.replace('_', '-')}={v}" for k, v in flags.items() if v < 1]
+    if bad:
+        raise ValueError(f"these flags must be positive integers: {', '.join(bad)}")
+
+
+def resolve_algorithm(args: Args) -> None:
+    """MOSS's defaults and checks, after those every script shares: the skills by environment (two halves), the
+    parts of an episode, kNN."""
+    big = not args.is_maze
+    if args.skill_type == "auto":
+        args.skill_type = "uniform" if big else "onehot"
+    if args.skill_dim is None:
+        args.skill_dim = 32 if args.skill_type == "uniform" else 20
+    if not args.from_scratch and (args.skill_dim < 2 or args.skill_dim % 2):
+        raise ValueError(f"--skill-dim must be even (two halves, one per mode), got {args.skill_dim}")
+    if not (args.partitions >= 1 and math.isfinite(args.partitions)):
+        raise ValueError(f"--partitions must be >= 1 (parts of an episode), got {args.partitions}")
+    if args.skill_type == "uniform" and not args.from_scratch and args.num_sweep_skills < 2:
+        raise ValueError(f"--num-sweep-skills must be >= 2 (one value per half), got {args.num_sweep_skills}")
+    positive = {"skill_dim": args.skill_dim, "update_skill_every_step": args.update_skill_every_step,
+                "num_sweep_skills": args.num_sweep_skills, "sweep_steps_per_skill": args.sweep_steps_per_skill,
+                "knn_k": args.knn_k}
+    if args.from_scratch:
+        del positive["skill_dim"]  # the control has none
+    check_positive(positive)
+    if args.batch_size < 8:
+        raise ValueError(f"--batch-size must be >= 8 for the kNN estimate, got {args.batch_size}")
+    if args.knn_k >= args.batch_size:
+        raise ValueError(f"--knn-k must be below --batch-size ({args.batch_size}), got {args.knn_k}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Plumbing: environments, the run folder, seeding
+# ---------------------------------------------------------------------------------------------
+def make_env(args: Args, seed: int, video_dir: Path | None = None):
+    if args.is_maze:
+        return maze_env.MazeEnv(args.env_id)
+    import urlb_env
+
+    return urlb_env.make_env(args.env_id, seed, capture_video=video_dir is not None, video_dir=video_dir)
+
+
+def open_run_dir(args: Args, run_dir: Path) -> dict | None:
+    """Make the run folder; with --resume, read its checkpoint (None: none there, the run starts afresh) and
+    refuse one whose flags differ. A non-empty folder without --resume is never overwritten."""
     ckpt_path = run_dir / "checkpoint.pt"
-    done_path = run_dir / "done.json"
     checkpoint = None
     if run_dir.exists() and any(run_dir.iterdir()):
         if not args.resume:
             raise FileExistsError(f"run folder {run_dir} is not empty; pass --resume to continue it, or choose "
                                   "another --run-dir / --seed")
-        if done_path.exists():
-            print(f"{run_dir} is already complete ({done_path.name}); nothing to do")
-            return json.loads(done_path.read_text())
         if ckpt_path.exists():
             try:
                 checkpoint = torch.load(ckpt_path, map_location="cpu", weights_only=False)
@@ -677,238 +830,216 @@ def main(args: Args) -> dict:
             if differ:
                 raise ValueError(f"--resume: {', '.join(differ)} differ from the checkpointed run in {run_dir}")
     run_dir.mkdir(parents=True, exist_ok=True)
+    return checkpoint
 
-    # Seeding
+
+def seed_everything(args: Args) -> torch.device:
+    """Seed the global generators (the networks' initialisation), set the threads; returns the device."""
     random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
     if args.threads > 0 or args.is_maze:
         torch.set_num_threads(args.threads or 1)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-    rng = np.random.default_rng(args.seed)
-    gen = torch.Generator(device=device).manual_seed(args.seed)
+    return torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
-    # Environments
-    env = make_env(args, args.seed)
-    eval_env = None if args.is_maze else make_env(args, args.seed + 10_000,
-                                                  video_dir=run_dir / "videos" if args.capture_video else None)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    agent = Agent(args, obs_dim, act_dim, device)
-    if snapshot is not None:
-        if (snapshot["obs_dim"], snapshot["act_dim"]) != (obs_dim, act_dim):
-            raise ValueError(f"snapshot dims (obs {snapshot['obs_dim']}, act {snapshot['act_dim']}) do not match "
-                             f"{args.env_id} (obs {obs_dim}, act {act_dim})")
-        # actor and critic trunk from pretraining; fresh Q heads; the target starts as the critic
-        agent.actor.load_state_dict(snapshot["actor"])
-        agent.critic.trunk.load_state_dict({k[len("trunk."):]: v for k, v in snapshot["critic"].items()
-                                            if k.startswith("trunk.")})
-        agent.critic_target.load_state_dict(agent.critic.state_dict())
-    rb = ReplayBuffer(min(args.buffer_size, args.num_train_frames + args.num_train_frames // 10 + 10), obs_dim,
-                      act_dim, args.skill_dim, args.nstep, args.gamma)
 
-    # State of the loop
-    step, episode, next_ckpt = 0, 0, args.checkpoint_every or None
-    elapsed_before = 0.0  # training seconds of earlier processes of this run (None: not recorded)
-    eval_s = 0.0  # of the run's seconds, those spent evaluating (None: not recorded by an earlier process)
-    candidates = sweep_skills(args) if args.mode == "finetune" else np.zeros((0, args.skill_dim), np.float32)
-    sweep_scores = np.zeros(len(candidates))
-    chosen_skill = None
-    if checkpoint is not None:
-        for k, mod in agent.modules().items():
-            mod.load_state_dict(checkpoint["agent"][k])
-        rb.load_state_dict(checkpoint["buffer"])
-        rng.bit_generator.state = checkpoint["rng"]
-        gen.set_state(checkpoint["gen"])
-        step, episode = checkpoint["step"], checkpoint["episode"]
-        elapsed_before = checkpoint.get("elapsed_s")  # absent in checkpoints written before it was kept
-        eval_s = checkpoint.get("eval_s")
-        sweep_scores = checkpoint["sweep_scores"]
-        chosen_skill = checkpoint["chosen_skill"]
-        next_ckpt = checkpoint["next_ckpt"]
-        env.unwrapped.set_rng_state(checkpoint["env_rng"])
-        if eval_env is not None:
-            eval_env.unwrapped.set_rng_state(checkpoint["eval_env_rng"])
+# ---------------------------------------------------------------------------------------------
+# Plumbing: snapshots and checkpoints
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class LoopState:
+    """What the loop carries besides the agent, the buffer and the environments; a checkpoint saves all of it, so
+    that a resumed run goes on exactly as the uninterrupted one."""
 
-    # Logging
-    from torch.utils.tensorboard import SummaryWriter
+    step: int
+    episode: int
+    next_ckpt: int | None
+    """the frame from which the next episode end writes a checkpoint (None: no checkpoints)"""
+    rng: np.random.Generator
+    """random actions, skills, replay sampling"""
+    gen: torch.Generator
+    """exploration noise"""
+    rng_eval: np.random.Generator
+    """evaluation's own streams, so that evaluating never changes training"""
+    gen_eval: torch.Generator
+    sweep_scores: np.ndarray
+    """finetuning: each candidate skill's mean reward per step"""
+    chosen_skill: np.ndarray | None
+    n_updates: int
+    sums: dict[str, torch.Tensor]
+    """the metrics summed over the updates since the last log"""
+    elapsed_s: float | None
+    """training seconds of earlier processes of this run (None: not recorded)"""
+    eval_s: float | None
+    """of the run's seconds, those spent evaluating (None: not recorded by an earlier process)"""
 
+    @classmethod
+    def start(cls, args: Args, device: torch.device, num_candidates: int) -> LoopState:
+        return cls(step=0, episode=0, next_ckpt=args.checkpoint_every or None,
+                   rng=np.random.default_rng(args.seed), gen=torch.Generator(device=device).manual_seed(args.seed),
+                   rng_eval=np.random.default_rng(args.seed + 1),
+                   gen_eval=torch.Generator(device=device).manual_seed(args.seed + 1),
+                   sweep_scores=np.zeros(num_candidates), chosen_skill=None, n_updates=0, sums={}, elapsed_s=0.0,
+                   eval_s=0.0)
+
+
+def save_checkpoint(run_dir: Path, args: Args, agent: Agent, rb: ReplayBuffer, loop: LoopState, env, eval_env,
+                    seconds: float) -> None:
+    """checkpoint.pt: the agent, the buffer, the loop's state and the environments' random streams; `seconds`: this
+    process's training time so far."""
+    atomic_save({"args": asdict(args), "step": loop.step, "episode": loop.episode, "next_ckpt": loop.next_ckpt,
+                 "agent": {k: m.state_dict() for k, m in agent.modules().items()}, "buffer": rb.state_dict(),
+                 "rng": loop.rng.bit_generator.state, "gen": loop.gen.get_state(),
+                 "rng_eval": loop.rng_eval.bit_generator.state, "gen_eval": loop.gen_eval.get_state(),
+                 "env_rng": env.unwrapped.rng_state(),
+                 "eval_env_rng": None if eval_env is None else eval_env.unwrapped.rng_state(),
+                 "sweep_scores": loop.sweep_scores, "chosen_skill": loop.chosen_skill,
+                 "elapsed_s": None if loop.elapsed_s is None else loop.elapsed_s + seconds, "eval_s": loop.eval_s},
+                run_dir / "checkpoint.pt")
+
+
+def restore_checkpoint(checkpoint: dict, agent: Agent, rb: ReplayBuffer, loop: LoopState, env, eval_env) -> None:
+    """The inverse of `save_checkpoint`. Keys missing from older checkpoints read as: no time recorded."""
+    for k, mod in agent.modules().items():
+        mod.load_state_dict(checkpoint["agent"][k])
+    rb.load_state_dict(checkpoint["buffer"])
+    loop.rng.bit_generator.state = checkpoint["rng"]
+    loop.gen.set_state(checkpoint["gen"])
+    loop.rng_eval.bit_generator.state = checkpoint["rng_eval"]
+    loop.gen_eval.set_state(checkpoint["gen_eval"])
+    loop.step, loop.episode, loop.next_ckpt = checkpoint["step"], checkpoint["episode"], checkpoint["next_ckpt"]
+    loop.sweep_scores, loop.chosen_skill = checkpoint["sweep_scores"], checkpoint["chosen_skill"]
+    loop.elapsed_s, loop.eval_s = checkpoint.get("elapsed_s"), checkpoint.get("eval_s")
+    env.unwrapped.set_rng_state(checkpoint["env_rng"])
+    if eval_env is not None:
+        eval_env.unwrapped.set_rng_state(checkpoint["eval_env_rng"])
+
+
+def save_snapshot(agent: Agent, args: Args, obs_dim: int, act_dim: int, frame: int, run_dir: Path) -> None:
+    import urlb_env
+
+    domain = args.env_id if args.is_maze else urlb_env.domain_of(args.env_id)
+    atomic_save({"format": SNAPSHOT_FORMAT, "exp_name": args.exp_name, "env_id": args.env_id, "domain": domain,
+                 "obs_dim": obs_dim, "act_dim": act_dim, "args": asdict(args), "frame": frame, **agent.pretrained()},
+                run_dir / f"snapshot_{frame}.pt")
+
+
+def load_snapshot(path: str, args: Args) -> dict:
+    """Read and check a pretraining snapshot before anything else is built. Raises a clear error for a
+    missing or corrupt file, another algorithm, or another domain."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no snapshot at {p} (pretraining writes runs/<run>/snapshot_<frames>.pt)")
+    try:
+        snap = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception as e:
+        raise ValueError(f"{p} is not a readable snapshot (corrupt or truncated?): {e}") from e
+    if not isinstance(snap, dict) or snap.get("format") != SNAPSHOT_FORMAT or "actor" not in snap:
+        raise ValueError(f"{p} is not a snapshot written by these scripts (format {SNAPSHOT_FORMAT})")
+    if snap["exp_name"] != args.exp_name:
+        raise ValueError(f"{p} was pretrained by {snap['exp_name']!r}, not {args.exp_name!r}: finetune it with "
+                         f"{snap['exp_name']}.py")
+    import urlb_env
+
+    domain = urlb_env.domain_of(args.env_id)
+    if snap["domain"] != domain:
+        raise ValueError(f"{p} was pretrained on the {snap['domain']!r} domain; {args.env_id!r} belongs to {domain!r}")
+    return snap
+
+
+def load_pretrained(agent: Agent, snapshot: dict, args: Args, obs_dim: int, act_dim: int) -> None:
+    """Finetuning's start: the actor and the critic trunk from pretraining, fresh Q heads, the target = the critic."""
+    if (snapshot["obs_dim"], snapshot["act_dim"]) != (obs_dim, act_dim):
+        raise ValueError(f"snapshot dims (obs {snapshot['obs_dim']}, act {snapshot['act_dim']}) do not match "
+                         f"{args.env_id} (obs {obs_dim}, act {act_dim})")
+    agent.actor.load_state_dict(snapshot["actor"])
+    agent.critic.trunk.load_state_dict({k[len("trunk."):]: v for k, v in snapshot["critic"].items()
+                                        if k.startswith("trunk.")})
+    agent.critic_target.load_state_dict(agent.critic.state_dict())
+
+
+def atomic_save(obj: dict, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def atomic_write_json(path: Path, obj: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=float) + "\n")
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------------------------------------
+# Plumbing: logging
+# ---------------------------------------------------------------------------------------------
+class RunLog:
+    """The run's logs: config.json, TensorBoard events (and W&B with --track) and eval.csv (one row per
+    evaluation). A resumed run keeps the rows of eval.csv up to its checkpoint and logs the later ones again."""
+
+    def __init__(self, args: Args, run_dir: Path, device: torch.device, resumed_at: int | None):
+        config = write_config(args, run_dir, device, resumed_at)
+        if args.track:
+            import wandb
+
+            wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True, config=config,
+                       name=args.run_name, id=args.run_name, resume="allow", dir=str(run_dir))
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.writer = SummaryWriter(str(run_dir))
+        self.eval_csv = run_dir / "eval.csv"
+        keep = []  # rows written before the checkpoint survive a resume; later ones are redone
+        if resumed_at is not None and self.eval_csv.exists():
+            with self.eval_csv.open() as f:
+                keep = [r for r in csv.DictReader(f) if int(r["frame"]) <= resumed_at]
+        with self.eval_csv.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["frame", "episode_reward", "normalized_score"])
+            w.writerows([[r["frame"], r["episode_reward"], r["normalized_score"]] for r in keep])
+        self.expert = None
+        if not args.is_maze:
+            import urlb_env
+
+            task = urlb_env.pretrain_task(args.env_id) if args.mode == "pretrain" else args.env_id
+            self.expert = urlb_env.expert_score(task, args.expert_table)
+
+    def scalar(self, tag: str, value: float, step: int) -> None:
+        self.writer.add_scalar(tag, value, step)
+
+    def eval_row(self, frame: int, ret: float, score: float) -> None:
+        self.writer.add_scalar("eval/episode_reward", ret, frame)
+        self.writer.add_scalar("eval/normalized_score", score, frame)
+        with self.eval_csv.open("a", newline="") as f:
+            csv.writer(f).writerow([frame, f"{ret:.4f}", f"{score:.6f}"])
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def write_config(args: Args, run_dir: Path, device: torch.device, resumed_at: int | None) -> dict:
+    """config.json: every flag, library versions and the commit that began the run (a resumed run adds the frame
+    and commit of each resume)."""
     config = {**asdict(args), "versions": {"python": sys.version.split()[0], "torch": torch.__version__,
                                            "numpy": np.__version__}, "git_commit": git_commit()}
-    if checkpoint is not None and (run_dir / "config.json").exists():  # keep the commit that began the run
+    if resumed_at is not None and (run_dir / "config.json").exists():  # keep the commit that began the run
         try:
             began = json.loads((run_dir / "config.json").read_text())
         except ValueError:  # unreadable: the first commit is unknown
             began = {"git_commit": None}
-        config["resumed_at"] = [*began.get("resumed_at", []), {"frame": step, "git_commit": config["git_commit"]}]
+        config["resumed_at"] = [*began.get("resumed_at", []), {"frame": resumed_at, "git_commit": config["git_commit"]}]
         config["git_commit"] = began.get("git_commit")
     (run_dir / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
-    if args.track:
-        import wandb
+    return config
 
-        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True, config=config,
-                   name=args.run_name, id=args.run_name, resume="allow", dir=str(run_dir))
-    writer = SummaryWriter(str(run_dir))
-    eval_csv = run_dir / "eval.csv"
-    keep = []  # rows written before the checkpoint survive a resume; later ones are redone
-    if checkpoint is not None and eval_csv.exists():
-        with eval_csv.open() as f:
-            keep = [r for r in csv.DictReader(f) if int(r["frame"]) <= step]
-    with eval_csv.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["frame", "episode_reward", "normalized_score"])
-        w.writerows([[r["frame"], r["episode_reward"], r["normalized_score"]] for r in keep])
-    expert = None
-    if not args.is_maze:
-        import urlb_env
 
-        task = urlb_env.pretrain_task(args.env_id) if args.mode == "pretrain" else args.env_id
-        expert = urlb_env.expert_score(task, args.expert_table)
+def git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True,
+                             timeout=5)
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
 
-    def save_snapshot(frame: int) -> None:
-        domain = args.env_id if args.is_maze else urlb_env.domain_of(args.env_id)
-        atomic_save({"format": SNAPSHOT_FORMAT, "exp_name": args.exp_name, "env_id": args.env_id, "domain": domain,
-                     "obs_dim": obs_dim, "act_dim": act_dim, "args": asdict(args), "frame": frame,
-                     "actor": agent.actor.state_dict(), "critic": agent.critic.state_dict(),
-                     "cic": agent.cic.state_dict(), "rms": agent.rms.state_dict()}, run_dir / f"snapshot_{frame}.pt")
-
-    def save_checkpoint() -> None:
-        check_finite(sums, step)  # never checkpoint a diverged run: the last good checkpoint stays
-        atomic_save({"args": asdict(args), "step": step, "episode": episode, "next_ckpt": next_ckpt,
-                     "agent": {k: m.state_dict() for k, m in agent.modules().items()}, "buffer": rb.state_dict(),
-                     "rng": rng.bit_generator.state, "gen": gen.get_state(),
-                     "rng_eval": rng_eval.bit_generator.state, "gen_eval": gen_eval.get_state(),
-                     "env_rng": env.unwrapped.rng_state(),
-                     "eval_env_rng": None if eval_env is None else eval_env.unwrapped.rng_state(),
-                     "sweep_scores": sweep_scores, "chosen_skill": chosen_skill,
-                     "elapsed_s": None if elapsed_before is None else elapsed_before + time.time() - start_time,
-                     "eval_s": eval_s},
-                    ckpt_path)
-
-    def log_eval(frame: int) -> None:
-        nonlocal eval_s
-        t0 = time.time()
-
-        def skill_fn():
-            return chosen_skill if chosen_skill is not None else sample_skill(args, rng_eval)
-
-        ret = evaluate(agent, eval_env, args, skill_fn, gen_eval)
-        score = ret / expert
-        writer.add_scalar("eval/episode_reward", ret, frame)
-        writer.add_scalar("eval/normalized_score", score, frame)
-        with eval_csv.open("a", newline="") as f:
-            csv.writer(f).writerow([frame, f"{ret:.4f}", f"{score:.6f}"])
-        bar.write(f"frame {frame}: eval return {ret:.1f} (normalised {score:.3f})")
-        eval_s = None if eval_s is None else eval_s + time.time() - t0
-
-    # Evaluation uses its own random streams, so that evaluating never changes training
-    rng_eval = np.random.default_rng(args.seed + 1)
-    gen_eval = torch.Generator(device=device).manual_seed(args.seed + 1)
-    if checkpoint is not None:
-        rng_eval.bit_generator.state = checkpoint["rng_eval"]
-        gen_eval.set_state(checkpoint["gen_eval"])
-    sums: dict[str, torch.Tensor] = {}
-    n_updates, log_every = 0, 1000
-    intrinsic = args.mode == "pretrain"
-    sweep_len = len(candidates) * args.sweep_steps_per_skill
-    episode_steps = env.unwrapped.max_episode_steps
-    part_len = part_steps(args, episode_steps)  # a new skill at every switch of mode
-    bar = tqdm(total=args.num_train_frames, initial=step, disable=not args.progress, desc=args.run_name,
-               dynamic_ncols=True)
-    start_time, start_step = time.time(), step
-
-    obs, _ = env.reset(seed=args.seed if checkpoint is None else None)
-    # (finetuning sets the skill in the loop; drawing one here would shift the random stream on resume)
-    skill = sample_skill(args, rng) if args.mode == "pretrain" else np.zeros(args.skill_dim, dtype=np.float32)
-    ep_return, ep_len, first = 0.0, 0, True
-    while step < args.num_train_frames:
-        # skill: resampled every update_skill_every_step steps in pretraining; swept, then fixed, in finetuning
-        if args.mode == "finetune":
-            if step < sweep_len:
-                skill = candidates[step // args.sweep_steps_per_skill]
-            elif chosen_skill is None and len(candidates) > 0:
-                best = int(np.argmax(sweep_scores))
-                chosen_skill = candidates[best]
-                for k_, v in enumerate(sweep_scores):
-                    writer.add_scalar("charts/skill_sweep_reward", v, k_)
-                writer.add_scalar("charts/chosen_skill_index", best, step)
-                bar.write(f"skill sweep: best of {len(candidates)} is #{best} (mean reward {sweep_scores[best]:.4f})")
-            if chosen_skill is not None:
-                skill = chosen_skill
-        elif ep_len > 0 and (ep_len % args.update_skill_every_step == 0 or ep_len % part_len == 0):
-            skill = sample_skill(args, rng, control=is_control(args, ep_len, episode_steps))
-
-        # act: random actions while seeding (pretraining), the pretrained policy during the sweep
-        if step < args.num_seed_frames and (args.mode == "pretrain" or sweep_len == 0):
-            action = rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
-        else:
-            action = agent.act(obs, skill, gen, explore_=True)
-        next_obs, reward, term, trunc, info = env.step(action)
-        rb.add(obs, action, float(reward), skill, first)
-        first = False
-        if step < sweep_len:
-            sweep_scores[step // args.sweep_steps_per_skill] += float(reward) / args.sweep_steps_per_skill
-        obs, ep_return, ep_len = next_obs, ep_return + float(reward), ep_len + 1
-        step += 1
-        bar.update(1)
-
-        # update
-        if step >= args.num_seed_frames and step % args.update_every_steps == 0 and rb.num_valid() > 0:
-            b = to_torch(rb.sample(args.batch_size, rng), device)
-            m = agent.update(b, gen, intrinsic)
-            for k, v in m.items():
-                sums[k] = sums[k] + v if k in sums else v.clone()
-            n_updates += 1
-            if n_updates % log_every == 0:
-                check_finite(sums, step)
-                for k, v in sums.items():
-                    writer.add_scalar(k, float(v) / log_every, step)
-                sums = {}
-                sps = int((step - start_step) / (time.time() - start_time))
-                writer.add_scalar("charts/SPS", sps, step)
-
-        # evaluation and snapshots before a checkpoint of the same step, so that a resumed run never skips them
-        if not args.is_maze and step % args.eval_every_frames == 0:
-            log_eval(step)
-        pretraining_urlb = not args.is_maze and args.mode == "pretrain"
-        if pretraining_urlb and step in args.snapshot_frames and step < args.num_train_frames:
-            save_snapshot(step)
-
-        # episode end: the final observation closes the episode in the buffer
-        if term or trunc:
-            rb.add(obs, None, 0.0, skill, False)
-            writer.add_scalar("charts/episodic_return", ep_return, step)
-            writer.add_scalar("charts/episodic_length", ep_len, step)
-            episode += 1
-            if next_ckpt is not None and step >= next_ckpt and step < args.num_train_frames:
-                next_ckpt += args.checkpoint_every * max(1, (step - next_ckpt) // args.checkpoint_every + 1)
-                save_checkpoint()
-            obs, _ = env.reset()
-            skill = sample_skill(args, rng) if args.mode == "pretrain" else skill
-            ep_return, ep_len, first = 0.0, 0, True
-    bar.close()
-    check_finite(sums, step)
-
-    # time_s: the whole run across resumes (None if an earlier process did not record its share)
-    this_process = time.time() - start_time
-    result: dict = {"frames": step, "time_s": None if elapsed_before is None else elapsed_before + this_process,
-                    "time_s_this_process": this_process, "eval_time_s": eval_s}
-    if args.mode == "pretrain":
-        save_snapshot(step)
-    if args.is_maze:
-        result.update(maze_report(agent, args, run_dir))
-        print(f"coverage (bins 0.5 / 0.1): {result['coverage_0.5']:.3f} / {result['coverage_0.1']:.3f}; skill accuracy "
-              f"from final states {result['final_state_accuracy']:.3f}, from trajectories "
-              f"{result['trajectory_accuracy']:.3f} (chance {result['chance']:.3f}); picture: {run_dir / 'skills.png'}")
-    elif step % args.eval_every_frames != 0:
-        log_eval(step)
-    env.close()
-    if eval_env is not None:
-        eval_env.close()  # writes the video of the last evaluation episode
-    writer.close()
-    atomic_write_json(done_path, result)
-    if ckpt_path.exists():
-        ckpt_path.unlink()  # the run is complete: snapshots and eval.csv hold what is needed
-    return result
 
 
 def check_finite(sums: dict[str, torch.Tensor], step: int) -> None:
@@ -921,12 +1052,9 @@ def check_finite(sums: dict[str, torch.Tensor], step: int) -> None:
                                  "keeps its last checkpoint (try a lower learning rate)")
 
 
-def atomic_write_json(path: Path, obj: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=float) + "\n")
-    os.replace(tmp, path)
-
-
+# ---------------------------------------------------------------------------------------------
+# Plumbing: the command line, errors as one line
+# ---------------------------------------------------------------------------------------------
 if __name__ == "__main__":
     cli_args = tyro.cli(Args)
     try:

@@ -239,28 +239,43 @@ def test_urlb_pretraining_resumes_bit_for_bit(script, tmp_path, monkeypatch):
 
 @pytest.mark.slow
 def test_becl_contrastive_steps_use_three_fresh_batches_and_the_agent_the_third(tmp_path, monkeypatch):
+    """BeCL's update: three replay draws, one contrastive step on each in turn, then the reward and the DDPG step on
+    the third draw, and no fourth draw."""
     mod = load("becl_ddpg")
-    seen = []
-    real = mod.Agent.update
-
-    def update(self, b, gen, intrinsic, fresh=None):
-        seen.append((b, fresh))
-        return real(self, b, gen, intrinsic, fresh)
-
-    samples = {"n": 0}
-    real_sample = mod.ReplayBuffer.sample
+    calls = []  # (what, the observations it got), in call order
+    real = {n: getattr(cls, n) for cls, n in ((mod.ReplayBuffer, "sample"), (mod.Agent, "update_representation"),
+                                              (mod.Agent, "intrinsic_reward"), (mod.Agent, "update_critic"))}
 
     def sample(self, n, rng):
-        samples["n"] += 1
-        return real_sample(self, n, rng)
+        out = real["sample"](self, n, rng)
+        calls.append(("sample", torch.as_tensor(out["obs"])))
+        return out
 
-    monkeypatch.setattr(mod.Agent, "update", update)
+    def update_representation(self, b):
+        calls.append(("representation", b["obs"]))
+        return real["update_representation"](self, b)
+
+    def intrinsic_reward(self, b):
+        calls.append(("reward", b["obs"]))
+        return real["intrinsic_reward"](self, b)
+
+    def update_critic(self, x, *a):
+        calls.append(("critic", x[:, :2]))  # the maze's observation: the first 2 columns of [obs, skill]
+        return real["update_critic"](self, x, *a)
+
     monkeypatch.setattr(mod.ReplayBuffer, "sample", sample)
+    for name, fn in (("update_representation", update_representation), ("intrinsic_reward", intrinsic_reward),
+                     ("update_critic", update_critic)):
+        monkeypatch.setattr(mod.Agent, name, fn)
     run("becl_ddpg", tmp_path, env_id="square_a", num_train_frames=400, num_eval_trajectories=2)
-    assert len(seen) == 101 and samples["n"] == 3 * len(seen)  # three draws per update, no fourth
-    for b, fresh in seen:
-        assert len(fresh) == 3 and b is fresh[-1]
-        assert not torch.equal(fresh[0]["obs"], fresh[1]["obs"]) and not torch.equal(fresh[1]["obs"], fresh[2]["obs"])
+    updates = [calls[i:i + 8] for i in range(0, len(calls), 8)]
+    assert len(calls) == 8 * 101 and len(updates) == 101  # steps 200, 202, ..., 400
+    for u in updates:
+        assert [what for what, _ in u] == ["sample"] * 3 + ["representation"] * 3 + ["reward", "critic"]
+        drawn = [obs for _, obs in u[:3]]
+        assert all(torch.equal(u[3 + k][1], drawn[k]) for k in range(3))  # one step on each draw, in turn
+        assert torch.equal(u[6][1], drawn[2]) and torch.equal(u[7][1], drawn[2])  # reward and DDPG: the third
+        assert not torch.equal(drawn[0], drawn[1]) and not torch.equal(drawn[1], drawn[2])
 
 
 def rendering_works() -> bool:
