@@ -1,0 +1,101 @@
+"""verdicts.py: the vectorised bootstrap against rliable itself, the probability of improvement against
+rliable's, the rule on cases whose answer is known."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from rliable import library as rly
+from rliable import metrics
+
+import verdicts
+
+
+def rliable_intervals(a, b, reps, seed):
+    """rliable's own 95% intervals of the IQM difference and of the probability of improvement."""
+    funcs = {"difference": lambda x, y: np.array([metrics.aggregate_iqm(x) - metrics.aggregate_iqm(y)]),
+             "improvement": lambda x, y: np.array([metrics.probability_of_improvement(x, y)])}
+    out = {}
+    with warnings.catch_warnings():  # arch deprecates the RandomState rliable hands it
+        warnings.simplefilter("ignore", FutureWarning)
+        for name, f in funcs.items():
+            np.random.seed(seed)  # noqa: NPY002 (rliable draws from the global generator)
+            point, ci = rly.get_interval_estimates({"p": [a, b]}, f, reps=reps)
+            out[name] = [float(point["p"][0]), *map(float, ci["p"][:, 0])]
+    return out
+
+
+def test_intervals_are_rliables_to_the_last_digit():
+    """The same number of runs on both sides: rliable's own draws."""
+    rng = np.random.default_rng(3)
+    a, b = rng.uniform(0, 1, (3, 3)), rng.uniform(0, 1, (3, 3))
+    b[0, 1] = a[2, 1]  # a tie
+    got = verdicts.compare(a, b, reps=100, seed=7)
+    want = rliable_intervals(a, b, reps=100, seed=7)
+    for name in ("difference", "improvement"):
+        assert got[name] == pytest.approx(want[name], abs=1e-12), name
+
+
+def test_intervals_with_different_numbers_of_runs_agree_with_rliables():
+    """Different numbers of runs: the same resampling, other draws; the intervals agree to Monte Carlo error
+    (with 2,000 replications, a few hundredths for scores in [0, 1]), and the points exactly."""
+    rng = np.random.default_rng(2)
+    a, b = rng.uniform(0, 1, (3, 4)), rng.uniform(0.3, 1.3, (5, 4))
+    got = verdicts.compare(a, b, reps=2000, seed=1)
+    funcs = {"difference": lambda x, y: np.array([metrics.aggregate_iqm(x) - metrics.aggregate_iqm(y)])}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        np.random.seed(1)  # noqa: NPY002
+        point, ci = rly.get_interval_estimates({"p": [a, b]}, funcs["difference"], reps=2000)
+    assert got["difference"][0] == pytest.approx(float(point["p"][0]))
+    assert got["difference"][1:] == pytest.approx(list(ci["p"][:, 0]), abs=0.04)
+    assert got["improvement"][0] == pytest.approx(metrics.probability_of_improvement(a, b))
+
+
+def test_probability_of_improvement_is_rliables():
+    rng = np.random.default_rng(0)
+    for n, m in ((3, 3), (4, 2), (5, 7)):
+        x, y = rng.integers(0, 4, (n, 3)).astype(float), rng.integers(0, 4, (m, 3)).astype(float)  # many ties
+        assert verdicts.probability_of_improvement(x, y) == pytest.approx(metrics.probability_of_improvement(x, y))
+    same = rng.uniform(size=(3, 2))
+    assert verdicts.probability_of_improvement(same, same) == 0.5
+
+
+def test_aggregates():
+    x = np.array([[0.1, 0.9], [0.2, 0.3], [0.5, 0.4], [0.6, 0.8]])
+    assert verdicts.aggregate(x, "mean") == pytest.approx(0.475)
+    assert verdicts.aggregate(x, "iqm") == pytest.approx(np.mean([0.3, 0.4, 0.5, 0.6]))  # the middle 4 of 8
+    assert verdicts.aggregate(np.stack([x, 2 * x]), "mean") == pytest.approx([0.475, 0.95])
+
+
+def test_rule():
+    high, low = np.array([[0.9, 0.8], [0.95, 0.85], [0.92, 0.82]]), np.array([[0.1, 0.2], [0.15, 0.25], [0.12, 0.2]])
+    assert verdicts.compare(high, low, 2000, 0)["verdict"] == "ahead"
+    assert verdicts.compare(low, high, 2000, 0)["verdict"] == "behind"
+    assert verdicts.compare(high, high, 2000, 0)["verdict"] == "cannot tell"
+    mixed = np.array([[0.0, 0.8], [0.99, 0.85], [0.05, 0.82]])  # overlaps `high`
+    assert verdicts.compare(high, mixed, 2000, 0)["verdict"] == "cannot tell"
+    # the two intervals must agree: a difference clear of 0 with an improvement interval holding 0.5 is not enough
+    assert verdicts.verdict([0.1, 0.03, 0.17], [0.74, 0.48, 0.96]) == "cannot tell"
+    assert verdicts.verdict([0.1, 0.03, 0.17], [0.74, 0.52, 0.96]) == "ahead"
+    assert verdicts.verdict([-0.1, -0.17, -0.03], [0.2, 0.04, 0.49]) == "behind"
+    assert verdicts.verdict([-0.1, -0.17, 0.01], [0.2, 0.04, 0.49]) == "cannot tell"
+    with pytest.raises(ValueError, match="same tasks"):
+        verdicts.compare(high, low[:, :1], 10, 0)
+
+
+def test_global_generator_is_left_as_it_was():
+    np.random.seed(123)  # noqa: NPY002
+    want = np.random.random()  # noqa: NPY002
+    np.random.seed(123)  # noqa: NPY002
+    verdicts.compare(np.eye(3), np.ones((2, 3)), 50, 0)
+    assert np.random.random() == want  # noqa: NPY002
+
+
+def test_mean_difference():
+    d, se = verdicts.mean_difference([1.0, 2.0, 3.0], [0.0, 0.0, 1.0, 1.0])
+    assert d == pytest.approx(1.5) and se == pytest.approx(math.sqrt(1 / 3 + (1 / 3) / 4))
+    assert math.isnan(verdicts.mean_difference([1.0], [0.0, 1.0])[1])
+    assert verdicts.interval([0.1, -0.02, 0.25]) == "+0.100 [-0.020, +0.250]"
+    assert verdicts.interval([0.7, 0.5, 0.9], 2, sign=False) == "0.70 [0.50, 0.90]"

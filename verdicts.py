@@ -1,0 +1,111 @@
+"""The one verdict rule of the study reports (`urlb_report.py`, `maze_report.py`): A against B from their runs.
+
+    comparison = compare(a, b, reps=50_000, seed=0)      # a, b: (runs, tasks) scores, higher is better
+
+The difference of an aggregate (the IQM over runs x tasks, or the mean) with rliable's stratified-bootstrap
+95% interval, and rliable's probability of improvement P(A > B) with its interval: each method's runs are
+resampled with replacement within each task, independently of the other method's (rliable's
+`StratifiedIndependentBootstrap`, percentile intervals). The rule (RULE) turns the two intervals into
+"ahead", "behind" or "cannot tell".
+
+rliable runs one Python call per replication (about 25 s for 50,000 replications of an IQM difference, 3
+minutes for the probability of improvement); here the replications are drawn at once and the statistics
+computed on all of them together. When the two methods have the same number of runs, the draws are
+rliable's own (numpy's legacy global generator seeded with `seed`, the indices in the order rliable takes
+them), so the intervals are rliable's to the last digit; otherwise the resampling is the same but the
+draws are not rliable's (one draw for each method), and the intervals agree with rliable's to Monte Carlo
+error. tests/test_verdicts.py checks both against rliable itself.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from scipy.stats import trim_mean
+
+RULE = ("A is ahead of B when the 95% interval of the difference A - B lies above 0 and the 95% interval of "
+        "the probability of improvement P(A > B) lies above 0.5; behind when both lie below (below 0, below "
+        "0.5); otherwise cannot tell. Both intervals are stratified-bootstrap (rliable) intervals over runs.")
+VERDICTS = ("ahead", "behind", "cannot tell")
+Statistic = Literal["iqm", "mean"]
+
+
+def bootstrap_indices(shape_a: tuple[int, ...], shape_b: tuple[int, ...], reps: int, seed: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The run indices (reps, *shape) of a stratified independent bootstrap of two score matrices, from
+    numpy's global generator seeded with `seed` (put back afterwards). With equal shapes they are rliable's:
+    it takes `choice(runs, shape)` for A, then for B, replication by replication, and one call of all of
+    them gives the same stream (a bounded 32-bit draw keeps no state between calls). With different shapes,
+    A's indices for every replication, then B's."""
+    saved = np.random.get_state()  # noqa: NPY002 (rliable's draws come from the legacy global generator)
+    try:
+        np.random.seed(seed)  # noqa: NPY002
+        if shape_a == shape_b:
+            both = np.random.choice(shape_a[0], (reps, 2, *shape_a))  # noqa: NPY002
+            return both[:, 0], both[:, 1]
+        return (np.random.choice(shape_a[0], (reps, *shape_a)),  # noqa: NPY002
+                np.random.choice(shape_b[0], (reps, *shape_b)))  # noqa: NPY002
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+
+
+def resample(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """x (runs, tasks) resampled within each task: (reps, runs, tasks)."""
+    return x[idx, np.arange(x.shape[1])]
+
+
+def aggregate(x: np.ndarray, statistic: Statistic) -> np.ndarray:
+    """The aggregate of each (runs, tasks) matrix of x (..., runs, tasks): rliable's IQM (the 25%-trimmed mean
+    of all runs x tasks) or the mean."""
+    flat = x.reshape(*x.shape[:-2], -1)
+    return trim_mean(flat, 0.25, axis=-1) if statistic == "iqm" else flat.mean(-1)
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """rliable's P(X > Y) of each pair of matrices x (..., n, tasks), y (..., m, tasks): per task the share of
+    run pairs with x above y, ties counting one half (Mann-Whitney's U / nm), averaged over tasks."""
+    gt = (x[..., :, None, :] > y[..., None, :, :]).mean((-3, -2))
+    eq = (x[..., :, None, :] == y[..., None, :, :]).mean((-3, -2))
+    return (gt + 0.5 * eq).mean(-1)
+
+
+def verdict(difference: list[float], improvement: list[float]) -> str:
+    """RULE on [point, low, high] of the difference and of the probability of improvement."""
+    if difference[1] > 0 and improvement[1] > 0.5:
+        return "ahead"
+    if difference[2] < 0 and improvement[2] < 0.5:
+        return "behind"
+    return "cannot tell"
+
+
+def compare(a: np.ndarray, b: np.ndarray, reps: int, seed: int, statistic: Statistic = "iqm") -> dict:
+    """A against B, from their (runs, tasks) score matrices (the same tasks, in the same order):
+    {"difference": [point, low, high], "improvement": [point, low, high], "verdict"}, 95% percentile intervals."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1]:
+        raise ValueError(f"compare needs two (runs, tasks) matrices with the same tasks, got {a.shape} and {b.shape}")
+    ia, ib = bootstrap_indices(a.shape, b.shape, reps, seed)
+    ra, rb = resample(a, ia), resample(b, ib)
+    diff = aggregate(ra, statistic) - aggregate(rb, statistic)
+    poi = probability_of_improvement(ra, rb)
+    out = {"difference": [float(aggregate(a, statistic) - aggregate(b, statistic)), *map(float, np.percentile(
+        diff, [2.5, 97.5]))], "improvement": [float(probability_of_improvement(a, b)), *map(float, np.percentile(
+            poi, [2.5, 97.5]))]}
+    return {**out, "verdict": verdict(out["difference"], out["improvement"])}
+
+
+def mean_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """The difference of two means over runs and its standard error (the runs' standard errors in quadrature;
+    nan with fewer than 2 runs on a side)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if len(a) < 2 or len(b) < 2:
+        return float(a.mean() - b.mean()), math.nan
+    return float(a.mean() - b.mean()), float(math.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b)))
+
+
+def interval(v: list[float], digits: int = 3, sign: bool = True) -> str:
+    """[point, low, high] as `+0.106 [+0.033, +0.171]`."""
+    f = f"{{:+.{digits}f}}" if sign else f"{{:.{digits}f}}"
+    return f"{f.format(v[0])} [{f.format(v[1])}, {f.format(v[2])}]"
