@@ -21,7 +21,9 @@ Every number comes from the sampled trajectories (exploration noise on) that eac
 coverage of all states and of final states (bins 0.5 and 0.1), 1-NN skill accuracy from final states
 and from whole trajectories, a lower bound on I(final state; skill) in nats, and the MMD-Agg test of
 independence between final states and skills. Means and standard errors over seeds, a uniform
-random-policy row, `tables.md` and `summary.json`, and the figures, go to `results/maze/`.
+random-policy row, the comparisons (HUSD against each method, random actions against each, each lambda
+against lambda 0, each batch against the other: `verdicts.RULE` on the per-seed values), `tables.md` and
+`summary.json`, and the figures, go to `results/maze/`.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from scipy.special import logsumexp
 
 import maze_env
 import mmd
+import verdicts
 from runlock import LOCK, lock_is_live, release_lock, take_lock
 
 ROOT = Path(__file__).resolve().parent
@@ -216,10 +219,16 @@ def adopt(src: Path, rel: str, runs_dir: Path, out_dir: Path, extra: tuple[str, 
         raise ValueError(f"--adopt: {src} was not made with the study's settings for {rel}: "
                          + ", ".join(f"{k} = {a!r} there, {b!r} here" for k, (a, b) in differ.items()))
     shutil.copytree(src, dest, dirs_exist_ok=True)
-    note = {"source": str(src.resolve()), "git_commit": saved.get("git_commit"), "checked": sorted(want)}
+    note = {"source": project_path(src), "git_commit": saved.get("git_commit"), "checked": sorted(want)}
     (dest / "adopted_from.json").write_text(json.dumps(note, indent=2) + "\n")
     collect(run, runs_dir, out_dir)
     return run
+
+
+def project_path(path: Path) -> str:
+    """A path as committed files store it: relative to the project when inside it, else absolute."""
+    full = path.resolve()
+    return str(full.relative_to(ROOT)) if full.is_relative_to(ROOT) else str(full)
 
 
 def run_state(run: Run, runs_dir: Path) -> str:
@@ -578,6 +587,79 @@ def headline(agg: dict) -> list[str]:
 
 
 # ---------------------------------------------------------------------------------------------
+# Comparisons
+# ---------------------------------------------------------------------------------------------
+COMPARISON_REPS = 50_000
+COMPARED = {"coverage_all_0.5": "coverage", "final_state_accuracy": "final-state accuracy",
+            "mi_final_nats": "I(final; z)"}
+"""the metrics the comparisons look at (higher is better for each), and their names in the table"""
+RANDOM = "uniform random actions"
+
+
+def comparison_specs() -> list[tuple[str, str, str, str, str, str]]:
+    """(maze, metric, run group A, name of A, run group B, name of B) of every comparison the study draws:
+    on each maze HUSD against every other method and random actions against every method; the 30-skill runs
+    likewise; each lambda against lambda 0 (the entropy reward alone); each method at the other batch against
+    the study's, and HUSD against every other method at the other batch."""
+    specs = []
+    for maze in MAZES:
+        for metric in COMPARED:
+            specs += [(maze, metric, "husd", "HUSD", m, NAMES[m]) for m in SCRIPTS if m != "husd"]
+        specs += [(maze, "coverage_all_0.5", "random", RANDOM, m, NAMES[m]) for m in SCRIPTS]
+    for metric in COMPARED:
+        specs += [("square_tree", metric, "husd_30skills", "HUSD, 30 skills", f"{m}_30skills", f"{NAMES[m]}, 30 skills")
+                  for m in SKILLS30 if m != "husd"]
+    specs += [("square_tree", "coverage_all_0.5", "random_30skills", f"{RANDOM}, 30 skills", f"{m}_30skills",
+               f"{NAMES[m]}, 30 skills") for m in SKILLS30]
+    for lam in sorted({*LAMBDAS, DEFAULT_LAMBDA} - {0}):
+        group = "husd" if lam == DEFAULT_LAMBDA else f"husd_lambda{lam}"
+        specs += [("square_a", metric, group, f"lambda {lam:g}", "husd_lambda0", "lambda 0") for metric in COMPARED]
+    two = ("coverage_all_0.5", "final_state_accuracy")
+    for m in SCRIPTS:
+        specs += [("square_a", metric, f"{m}_batch{OTHER_BATCH}", f"{NAMES[m]}, batch {OTHER_BATCH}", m,
+                   f"{NAMES[m]}, batch {STUDY_BATCH}") for metric in two]
+    specs += [("square_a", metric, f"husd_batch{OTHER_BATCH}", f"HUSD, batch {OTHER_BATCH}", f"{m}_batch{OTHER_BATCH}",
+               f"{NAMES[m]}, batch {OTHER_BATCH}") for metric in two for m in SCRIPTS if m != "husd"]
+    return specs
+
+
+def comparisons(per_seed: dict[str, dict[int, dict]], reps: int, seed: int) -> list[dict]:
+    """Every comparison of comparison_specs() whose two run groups are in `per_seed`, by `verdicts.RULE` on the
+    per-seed values (the difference of the means over seeds; each comparison seeded on its own)."""
+    out = []
+    for maze, metric, a, name_a, b, name_b in comparison_specs():
+        ka, kb = f"{maze}/{a}", f"{maze}/{b}"
+        if ka not in per_seed or kb not in per_seed:
+            continue
+        x, y = ([[v[metric]] for _, v in sorted(per_seed[k].items())] for k in (ka, kb))
+        out.append({"name": f"{maze} {COMPARED[metric]}: {name_a} vs {name_b}", "maze": maze, "metric": metric,
+                    "a": a, "b": b, "seeds": [len(x), len(y)],
+                    **verdicts.compare(np.array(x), np.array(y), reps, seed, statistic="mean")})
+    return out
+
+
+COMPARISON_COLUMNS = ("comparison", "seeds", "difference of the means [95% CI]", "P(A > B) [95% CI]", "verdict")
+
+
+def comparison_cells(c: dict) -> dict[str, str]:
+    """One comparison of summary.json as the cells of its row in tables.md, by column (the docs quote them)."""
+    return dict(zip(COMPARISON_COLUMNS, (c["name"], f"{c['seeds'][0]} vs {c['seeds'][1]}",
+                                         verdicts.interval(c["difference"], 2), verdicts.interval(c["improvement"],
+                                                                                                  2, sign=False),
+                                         c["verdict"]), strict=True))
+
+
+def comparisons_table(comps: list[dict]) -> list[str]:
+    if not comps:
+        return []
+    lines = ["### Comparisons", "", f"Verdict rule: {verdicts.RULE} Here each run is one sample: A - B is the "
+             "difference of the means over seeds of the metric (higher is better for each); "
+             f"{COMPARISON_REPS:,} bootstrap replications, seed 0.", "",
+             "| " + " | ".join(COMPARISON_COLUMNS) + " |", "|" + "---|" * len(COMPARISON_COLUMNS)]
+    return [*lines, *("| " + " | ".join(comparison_cells(c).values()) + " |" for c in comps), ""]
+
+
+# ---------------------------------------------------------------------------------------------
 # Figures
 # ---------------------------------------------------------------------------------------------
 CAPTION = ("Each colour is one skill: 20 trajectories of 50 steps sampled from it with exploration noise on. "
@@ -657,10 +739,12 @@ def study_figures(runs: dict, metrics: dict[str, dict[int, dict]], out: Path) ->
             seed = median_seed(metrics[f"{maze}/{method}"])
             shown[f"{maze}/{method}"] = seed
             n = len(per_seed)
-            note = f"seed {seed}" + (f", median of {n}" if n > 1 else ", the only seed")
+            note = f"seed {seed}" + (", the only seed" if n == 1 else f", median of {n}" if n % 2 else
+                                     f", lower coverage of the middle 2 of {n}" if n > 2 else ", lower coverage of 2")
             median_panels.append((f"{title}\n{note}", maze, per_seed[seed]))
         caption = (f"{what} {CAPTION} Each panel shows the median seed of its runs by all-state coverage (bin 0.5), "
-                   f"named in its title; figure_{name}_seeds.png shows every seed.")
+                   "named in its title (of an even number of seeds, the lower-coverage one of the middle two: with 2 "
+                   f"seeds, the seed of lower coverage); figure_{name}_seeds.png shows every seed.")
         figure(median_panels, ncols, out / f"figure_{name}.png", caption)
         seeds = sorted({s for _, maze, method in panels for s in runs.get((maze, method), {})})
         seed_panels = []  # each row of the median figure becomes one row per seed
@@ -679,6 +763,22 @@ def study_figures(runs: dict, metrics: dict[str, dict[int, dict]], out: Path) ->
 # ---------------------------------------------------------------------------------------------
 # Report
 # ---------------------------------------------------------------------------------------------
+SIGNIFICANT = 10
+"""summary.json keeps this many significant digits: the metrics' last bits vary with the machine's
+floating-point reduction order (threads), and a rerun must write the same file"""
+
+
+def rounded(x):
+    """x with every float (numpy's too) rounded to SIGNIFICANT significant digits, recursively."""
+    if isinstance(x, dict):
+        return {k: rounded(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [rounded(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return float(f"{float(x):.{SIGNIFICANT}g}")
+    return x
+
+
 def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
     """Figures, tables.md and summary.json under `out` from the trajectory files under `src`. Runs trained
     before CORE_FIX are refused, or with `allow_stale` reported under a warning that names them."""
@@ -743,6 +843,7 @@ def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
             n_seeds = max(r["n"] for r in rows.values())
             rnd = random_policy(maze, K, shape[1], shape[2] - 1, list(range(max(n_seeds, 1))))
             rows["random policy"] = {**aggregate(rnd), "frames": "-"}
+            summary["per_seed"][f"{maze}/random{suffix}"] = rnd
             summary["aggregate"][f"{maze}/random{suffix}"] = rows["random policy"]
             lines += table(f"{maze}, {K} skills", rows)
     lines[intro_end:intro_end] = headline(summary["aggregate"])
@@ -762,6 +863,9 @@ def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
                   if key in summary["aggregate"]}
     if any(f"batch {OTHER_BATCH}" in k for k in batch_rows):
         lines += table(f"Batch size on square_a (the study's batch is {STUDY_BATCH})", batch_rows)
+    summary["rule"], summary["reps"], summary["comparison_seed"] = verdicts.RULE, COMPARISON_REPS, 0
+    summary["comparisons"] = comparisons(summary["per_seed"], COMPARISON_REPS, 0)
+    lines += comparisons_table(summary["comparisons"])
     reduced = sorted(k for k, a in summary["aggregate"].items() if a.get("reduced_budget"))
     if reduced:
         lines += [f"Reduced budget (not the paper's {PAPER_FRAMES:,} frames): {', '.join(reduced)}.", ""]
@@ -769,7 +873,7 @@ def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
     lines += ["### Figures", ""] + [f"- `figure_{name}.png`: {f['caption']}" for name, f in summary["figures"].items()]
     replace_atomically(out / "tables.md", lambda tmp: tmp.write_text("\n".join(lines) + "\n"))
     replace_atomically(out / "summary.json",
-                       lambda tmp: tmp.write_text(json.dumps(summary, indent=2, default=float) + "\n"))
+                       lambda tmp: tmp.write_text(json.dumps(rounded(summary), indent=2, default=float) + "\n"))
     print("\n".join(lines))
     return summary
 

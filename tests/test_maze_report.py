@@ -247,6 +247,19 @@ def test_report_end_to_end(tmp_path):
     assert "median seed" in text and "`figure_30skills.png`: 30 skills on square_tree" in text
     assert (out / "square_a" / "husd" / "seed1" / "trajectories.npz").exists()  # copied beside the tables
     assert not [p for p in out.rglob("*") if ".tmp" in p.name]  # every temporary file was renamed into place
+    # the comparisons: those whose two groups both ran, by the verdict rule, each a row of tables.md
+    comps = {c["name"]: c for c in summary["comparisons"]}
+    assert comps["square_a final-state accuracy: HUSD vs CIC"]["verdict"] == "ahead"  # clusters against random walks
+    assert comps["square_a final-state accuracy: HUSD vs CIC"]["seeds"] == [2, 2]
+    assert "square_a coverage: uniform random actions vs HUSD" in comps
+    assert not any("lambda" in name for name in comps)  # no lambda-0 run to set the others against
+    assert {n for n in comps if n.startswith("square_tree")} == {  # the tree holds only 30-skill runs
+        "square_tree coverage: uniform random actions, 30 skills vs HUSD, 30 skills"}
+    for c in summary["comparisons"]:
+        assert "| " + " | ".join(maze_report.comparison_cells(c).values()) + " |" in text
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["comparisons"][0]["verdict"] == summary["comparisons"][0]["verdict"] and saved["rule"] in text
+    assert "with 2 seeds, the seed of lower coverage" in text  # the caption names the seed shown of two
     # the standard error is that of the two seeds
     per = summary["per_seed"]["square_a/cic"]
     v = [per[0]["coverage_all_0.5"], per[1]["coverage_all_0.5"]]
@@ -405,7 +418,8 @@ def test_adopt_checks_the_settings_before_copying(tmp_path):
     run = maze_report.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out, tiny)
     dest = runs_dir / run.rel
     assert (dest / "done.json").read_text() == (src / "done.json").read_text()
-    assert json.loads((dest / "adopted_from.json").read_text())["source"] == str(src.resolve())
+    assert json.loads((dest / "adopted_from.json").read_text())["source"] == str(src.resolve())  # outside the project
+    assert maze_report.project_path(maze_report.ROOT / "runs" / "x") == "runs/x"  # inside: relative
     assert (out / run.rel / "trajectories.npz").exists()
     assert maze_report.launch(run, runs_dir, out, False, tiny) == "skipped"  # the launcher takes it as done
     with pytest.raises(FileExistsError):
@@ -454,3 +468,26 @@ def test_launch_methods_filter_rejects_unknown(tmp_path, capsys):
         maze_report.main(["--launch", "--part", "tree30", "--mazes", "square_a", "--runs-dir", str(tmp_path),
                           "--out", str(tmp_path)])
     assert "--mazes ['square_a']" in capsys.readouterr().err
+
+
+def test_rounded_keeps_ten_significant_digits():
+    got = maze_report.rounded({"a": [np.float64(0.21551895697698784), 2, True], "b": {"c": 1 / 3}})
+    assert got == {"a": [0.215518957, 2, True], "b": {"c": 0.3333333333}}
+
+
+SUMMARY = maze_report.OUT / "summary.json"
+
+
+def test_committed_maze_verdicts_do_not_hang_on_the_bootstrap_seed():
+    """The committed study's comparisons have the same verdicts for bootstrap seeds 0-4, and summary.json holds
+    what the code computes from its per-seed values."""
+    saved = json.loads(SUMMARY.read_text())
+    per_seed = {k: {int(s): v for s, v in seeds.items()} for k, seeds in saved["per_seed"].items()}
+    want = [(c["name"], c["verdict"]) for c in saved["comparisons"]]
+    for seed in range(5):
+        comps = maze_report.comparisons(per_seed, saved["reps"], seed)
+        assert [(c["name"], c["verdict"]) for c in comps] == want, f"bootstrap seed {seed}"
+        if seed == saved["comparison_seed"]:  # (from per-seed values rounded to 10 digits: equal to about 1e-9)
+            for got, c in zip(comps, saved["comparisons"], strict=True):
+                assert got == {**c, "difference": pytest.approx(c["difference"], rel=1e-8, abs=1e-12),
+                               "improvement": pytest.approx(c["improvement"], rel=1e-8, abs=1e-12)}
