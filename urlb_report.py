@@ -1,4 +1,5 @@
-"""Aggregate URLB finetuning runs the way the paper does (rliable: IQM, mean, median, optimality gap).
+"""Aggregate URLB finetuning runs the way the paper does (rliable: IQM, mean, median, optimality gap), and
+compare the methods by one verdict rule.
 
     python urlb_report.py --runs runs/urlb --out results/urlb
     python urlb_report.py --runs new/ old/ --labels new old --tasks walker_stand --out compare/   # two versions
@@ -6,15 +7,24 @@
 Reads every finetuning run under --runs (a folder with config.json, mode "finetune", and eval.csv);
 takes each run's final evaluation return (the row at the run's last frame), divides it by the expert
 score of its task, and builds one (seeds x tasks) matrix per method (config's exp_name). rliable's
-stratified bootstrap gives 95% intervals of IQM, mean, median and optimality gap (gamma = 1). Writes
-`OUT/aggregates.json` ({exp_name: {"IQM": [point, low, high], ...}}, normalised scores as fractions),
+stratified bootstrap gives 95% intervals of IQM, mean, median and optimality gap (gamma = 1).
+
+The comparisons (`verdicts.py`): HUSD against every other method and every other method against the
+control `ddpg` (with --labels: each method of the first folder against the same method of the others), each
+as the IQM difference and the probability of improvement with their stratified-bootstrap intervals, the
+verdict of `verdicts.RULE`, the same on the mean of each run's last three evaluations (a robustness check;
+the protocol's score is the final one), and per task the difference of the means with its standard error.
+Beside the paper: per task, the order of the methods here and in the paper's Table 4 (normalised by the
+same expert scores).
+
+Writes `OUT/aggregates.json` ({exp_name: {"IQM": [point, low, high], ...}}, normalised scores as
+fractions), `OUT/comparisons.json` (the rule, every comparison, the paper's order), `OUT/report.md`,
 `OUT/per_task.md` (Table 4 style: mean return +- standard error per task), `OUT/aggregates.png` (Fig. 1
 style), the learning curves `OUT/curves.png` and `OUT/curves.md` (normalised evaluation return against
-finetuning frames, mean +- standard error over seeds, one panel per task), `OUT/per_task.png` (each
-task's final normalised return per method: every seed and the mean +- standard error) and `OUT/report.md`,
-and prints
-our aggregates beside the paper's. With --labels, the methods of each --runs folder are named
-"exp_name (label)", so that runs of two versions of the code can be set side by side.
+finetuning frames, mean +- standard error over seeds, one panel per task) and `OUT/per_task.png` (each
+task's final normalised return per method: every seed and the mean +- standard error), and prints the
+report. With --labels, the methods of each --runs folder are named "exp_name (label)", so that runs of two
+versions of the code can be set side by side.
 
 A method must have the same seeds on every task: a missing run is an error that names it (or, with
 --allow-missing, the seeds it lacks are dropped for that method, a method with no seed finished on every
@@ -38,6 +48,7 @@ import numpy as np
 import tyro
 
 import urlb_env
+import verdicts
 
 # The paper's Table 4 (mean +- standard error of the final return over 12 seeds; 2M pretraining frames,
 # 100k finetuning frames). Columns in urlb_env.TASKS order. None: the cell is illegible in our copy of the
@@ -68,6 +79,13 @@ PAPER_AGGREGATES = {  # the paper's Fig. 1 / Sec. 4.2, point estimates as fracti
     "apt_ddpg": {"IQM": 0.7332, "OG": 0.2810}, "becl_ddpg": {"IQM": 0.7058, "OG": 0.3098}}
 METRICS = ("IQM", "Mean", "Median", "OG")
 EVAL_COLUMNS = ("frame", "episode_reward", "normalized_score")
+DISPLAY_NAMES = {"husd_ddpg": "HUSD", "cic_ddpg": "CIC", "apt_ddpg": "APT", "becl_ddpg": "BeCL", "moss_ddpg": "MOSS",
+                 "ddpg": "DDPG, no pretraining"}
+"""exp_name -> the name in tables and figures (in this order where methods are listed by name)"""
+FOCUS, CONTROL = "husd_ddpg", "ddpg"
+"""the comparisons: FOCUS against every other method, every other method against CONTROL"""
+LAST_EVALUATIONS = 3
+"""the robustness check scores a run by the mean of its last this many evaluations"""
 
 
 @dataclass
@@ -180,7 +198,7 @@ def build_matrices(results: list[RunResult], expert_table: str, allow_missing: b
         if key in table:
             raise ValueError(f"two runs of {r.method} on {r.task} with seed {r.seed}: {table[key].path} and {r.path}")
         table[key] = r
-    matrices, kept, notes, missing = {}, {}, [], []
+    kept, notes, missing = {}, [], []
     for m in methods:
         no_runs = [t for t in tasks if not any(k[0] == m and k[1] == t for k in table)]
         seeds = sorted({k[2] for k in table if k[0] == m})
@@ -197,16 +215,105 @@ def build_matrices(results: list[RunResult], expert_table: str, allow_missing: b
         missing += [f"{m} {t} seed {s}" for t, s in holes]
         if holes:
             notes.append(f"{m}: seeds {sorted({s for _, s in holes})} dropped (missing {len(holes)} run(s))")
-        expert = np.array([urlb_env.expert_score(t, expert_table) for t in tasks])
-        matrices[m] = np.array([[table[(m, t, s)].final_return for t in tasks] for s in full]) / expert
         kept[m] = full
-    if not matrices:
+    if not kept:
         raise ValueError(f"no method has a seed with a finished run on every task {tasks}: {'; '.join(notes)}")
     if missing and not allow_missing:
         more = " ..." if len(missing) > 20 else ""
         raise ValueError(f"{len(missing)} run(s) missing: {', '.join(missing[:20])}{more}; "
                          "finish them (sweep.py resumes them) or pass --allow-missing to drop those seeds")
-    return matrices, kept, tasks, notes
+    return score_matrices(results, kept, tasks, expert_table, final_score), kept, tasks, notes
+
+
+def final_score(r: RunResult) -> float:
+    """The protocol's score of a run: its final evaluation return."""
+    return r.final_return
+
+
+def last_mean_score(r: RunResult) -> float:
+    """The robustness check's score of a run: the mean return of its last LAST_EVALUATIONS evaluations."""
+    return float(np.mean([r.curve[f] for f in sorted(r.curve)[-LAST_EVALUATIONS:]]))
+
+
+def score_matrices(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str], expert_table: str,
+                   score=final_score) -> dict[str, np.ndarray]:
+    """{method: (kept seeds, tasks) matrix of score(run) / expert score}."""
+    by = {(r.method, r.task, r.seed): r for r in results}
+    expert = np.array([urlb_env.expert_score(t, expert_table) for t in tasks])
+    return {m: np.array([[score(by[(m, t, s)]) for t in tasks] for s in seeds]) / expert for m, seeds in kept.items()}
+
+
+def display(method: str) -> str:
+    """A method's name in tables and figures: DISPLAY_NAMES of its exp_name, its --labels label kept."""
+    name, sep, label = method.partition(" (")
+    return DISPLAY_NAMES.get(name, name) + (f" ({label}" if sep else "")
+
+
+def by_name(methods) -> list[str]:
+    """Methods in DISPLAY_NAMES order (others after them, alphabetically), a label's methods together."""
+    known = list(DISPLAY_NAMES)
+
+    def key(m: str):
+        name, _, label = m.partition(" (")
+        return (label, known.index(name) if name in known else len(known), name)
+
+    return sorted(methods, key=key)
+
+
+def comparison_pairs(methods, labels: tuple[str, ...] = ()) -> list[tuple[str, str]]:
+    """The pairs the report compares: FOCUS against every other method, then every other method against
+    CONTROL; with labels, each method of the first labelled folder against the same method of each other."""
+    methods = by_name(methods)
+    if labels:
+        first = [m for m in methods if m.endswith(f" ({labels[0]})")]
+        return [(m, other) for m in first for lab in labels[1:]
+                if (other := m.removesuffix(f" ({labels[0]})") + f" ({lab})") in methods]
+    pairs = [(FOCUS, m) for m in methods if FOCUS in methods and m != FOCUS]
+    return pairs + [(m, CONTROL) for m in methods if CONTROL in methods and m not in (FOCUS, CONTROL)]
+
+
+def comparisons(finals: dict[str, np.ndarray], lasts: dict[str, np.ndarray], pairs: list[tuple[str, str]],
+                tasks: list[str], reps: int, seed: int) -> list[dict]:
+    """Every pair by the verdict rule on the final scores and on the mean of the last evaluations, and the
+    per-task difference of the final means with its standard error. Each pair is seeded on its own, so its
+    intervals do not change when other methods join the report."""
+    out = []
+    for a, b in pairs:
+        final = verdicts.compare(finals[a], finals[b], reps, seed)
+        last = verdicts.compare(lasts[a], lasts[b], reps, seed)
+        per_task = {t: dict(zip(("difference", "se"), verdicts.mean_difference(finals[a][:, i], finals[b][:, i]),
+                                strict=True)) for i, t in enumerate(tasks)}
+        out.append({"name": f"{display(a)} vs {display(b)}", "a": a, "b": b, "final": final, "last_mean": last,
+                    "verdicts_differ": final["verdict"] != last["verdict"], "per_task": per_task})
+    return out
+
+
+def paper_order(finals: dict[str, np.ndarray], tasks: list[str], expert_table: str) -> dict[str, dict]:
+    """Per task of the paper's Table 4, the methods here and there (mean final score / the same expert score),
+    highest first, over the methods both have; the pairs of them in the same order; and FOCUS against each
+    other method in both ({"ours": [difference, se], "paper": [difference, se] or None, "order"})."""
+    out = {}
+    for i, t in enumerate(tasks):
+        expert = urlb_env.expert_score(t, expert_table)
+        paper = {m: (PAPER_TABLE4[m][t][0] / expert, PAPER_TABLE4[m][t][1] / expert) for m in finals
+                 if PAPER_TABLE4.get(m, {}).get(t) is not None}
+        ours = {m: float(finals[m][:, i].mean()) for m in paper}
+        both = sorted(paper)
+        same = sum((ours[x] - ours[y]) * (paper[x][0] - paper[y][0]) > 0 for j, x in enumerate(both)
+                   for y in both[j + 1:])
+        focus = []
+        for m in by_name(finals):
+            if m == FOCUS or FOCUS not in finals:
+                continue
+            d = verdicts.mean_difference(finals[FOCUS][:, i], finals[m][:, i])
+            p = ([paper[FOCUS][0] - paper[m][0], math.hypot(paper[FOCUS][1], paper[m][1])]
+                 if FOCUS in paper and m in paper else None)
+            order = "?" if p is None else "same" if d[0] * p[0] > 0 else "reversed" if d[0] * p[0] < 0 else "tied"
+            focus.append({"b": m, "ours": list(d), "paper": p, "order": order})
+        out[t] = {"ours": sorted(ours.items(), key=lambda kv: -kv[1]),
+                  "paper": sorted(((m, v[0]) for m, v in paper.items()), key=lambda kv: -kv[1]),
+                  "pairs_same_order": [int(same), len(both) * (len(both) - 1) // 2], "focus": focus}
+    return out
 
 
 def aggregates(matrices: dict[str, np.ndarray], reps: int, seed: int) -> dict[str, dict[str, list[float]]]:
@@ -239,18 +346,83 @@ def aggregates(matrices: dict[str, np.ndarray], reps: int, seed: int) -> dict[st
 def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str]) -> list[str]:
     head = "| method | " + " | ".join(tasks) + " |"
     lines = [head, "|" + "---|" * (len(tasks) + 1)]
-    for m in sorted(kept):
+    for m in by_name(kept):
         cells = []
         for t in tasks:
             v = np.array([r.final_return for r in results if r.method == m and r.task == t and r.seed in kept[m]])
             se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else float("nan")
             cells.append(f"{v.mean():.0f} ± {se:.0f}" if len(v) > 1 else f"{v.mean():.0f}")
-        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+        lines.append(f"| {display(m)} | " + " | ".join(cells) + " |")
         ref = PAPER_TABLE4.get(m)
         if ref:
             cells = ["?" if ref[t] is None else f"{ref[t][0]:.0f} ± {ref[t][1]:.0f}" for t in tasks]
-            lines.append(f"| {m} (paper) | " + " | ".join(cells) + " |")
+            lines.append(f"| {display(m)} (paper) | " + " | ".join(cells) + " |")
     return lines
+
+
+def aggregates_section(aggs: dict, kept: dict[str, list[int]]) -> list[str]:
+    lines = ["## Aggregates (highest IQM first)", "",
+             "| method | seeds | IQM | Mean | Median | OG (lower is better) | paper IQM | paper OG |",
+             "|---|---|---|---|---|---|---|---|"]
+    for m in by_iqm(aggs):
+        cells = " | ".join(f"{aggs[m][k][0]:.3f} [{aggs[m][k][1]:.3f}, {aggs[m][k][2]:.3f}]" for k in METRICS)
+        ref = PAPER_AGGREGATES.get(m, {})
+        lines.append(f"| {display(m)} | {len(kept[m])} | {cells} | {ref.get('IQM', '-')} | {ref.get('OG', '-')} |")
+    return [*lines, ""]
+
+
+COMPARISON_COLUMNS = ("comparison", "IQM difference [95% CI]", "P(A > B) [95% CI]", "verdict",
+                      *(f"last {LAST_EVALUATIONS}: {c}" for c in ("IQM difference [95% CI]", "P(A > B) [95% CI]",
+                                                                  "verdict")))
+
+
+def comparison_cells(c: dict) -> dict[str, str]:
+    """One comparison of comparisons.json as the cells of report.md's table, by column (the docs quote them)."""
+    values = [c["name"]]
+    for k in ("final", "last_mean"):
+        values += [verdicts.interval(c[k]["difference"]), verdicts.interval(c[k]["improvement"], 2, sign=False),
+                   c[k]["verdict"] + (" (differs)" if k == "last_mean" and c["verdicts_differ"] else "")]
+    return dict(zip(COMPARISON_COLUMNS, values, strict=True))
+
+
+def comparisons_section(comps: list[dict], tasks: list[str]) -> list[str]:
+    if not comps:
+        return []
+    differ = [c["name"] for c in comps if c["verdicts_differ"]]
+    lines = ["## Comparisons", "", f"Verdict rule: {verdicts.RULE} A vs B: the difference is A - B. The protocol's "
+             f"score is each run's final evaluation; the 'last {LAST_EVALUATIONS}' columns score each run by the mean "
+             f"of its last {LAST_EVALUATIONS} evaluations instead (a robustness check). Verdicts that differ between "
+             f"the two: {'; '.join(differ) if differ else 'none'}.", "",
+             "| " + " | ".join(COMPARISON_COLUMNS) + " |", "|" + "---|" * len(COMPARISON_COLUMNS)]
+    lines += ["| " + " | ".join(comparison_cells(c).values()) + " |" for c in comps]
+    lines += ["", "### Per task: difference of the final means ± its standard error", "",
+              "| comparison | " + " | ".join(tasks) + " |", "|" + "---|" * (len(tasks) + 1)]
+    for c in comps:
+        lines.append(f"| {c['name']} | " + " | ".join(f"{c['per_task'][t]['difference']:+.3f} ± "
+                                                     f"{c['per_task'][t]['se']:.3f}" for t in tasks) + " |")
+    return [*lines, ""]
+
+
+def paper_section(paper: dict[str, dict]) -> list[str]:
+    rows = {t: v for t, v in paper.items() if len(v["paper"]) > 1}
+    if not rows:
+        return []
+    lines = ["## Beside the paper's Table 4, per task", "",
+             "Mean final score / expert score (the same expert scores for both), highest first, over the methods "
+             "that both have; the paper's are 2M pretraining frames and 12 seeds. 'Pairs in the same order': of "
+             "the pairs of these methods, how many the two order alike.", "",
+             "| task | here | the paper | pairs in the same order |", "|---|---|---|---|"]
+    for t, v in rows.items():
+        ours, theirs = (", ".join(f"{display(m)} {x:.3f}" for m, x in v[k]) for k in ("ours", "paper"))
+        lines.append(f"| {t} | {ours} | {theirs} | {v['pairs_same_order'][0]} of {v['pairs_same_order'][1]} |")
+    focus = [(t, f) for t, v in rows.items() for f in v["focus"] if f["paper"] is not None]
+    if focus:
+        lines += ["", f"{display(FOCUS)} against each method, difference of the normalised means ± its standard "
+                  "error, here and in the paper:", "",
+                  "| task | comparison | here | the paper | order |", "|---|---|---|---|---|"]
+        lines += [f"| {t} | {display(FOCUS)} vs {display(f['b'])} | {f['ours'][0]:+.3f} ± {f['ours'][1]:.3f} | "
+                  f"{f['paper'][0]:+.3f} ± {f['paper'][1]:.3f} | {f['order']} |" for t, f in focus]
+    return [*lines, ""]
 
 
 def caption_text(label: str, caption: str, width_in: float) -> tuple[str, int]:
@@ -271,27 +443,42 @@ def hide_unused(axes, n_used: int) -> None:
         ax.axis("off")
 
 
+def by_iqm(aggs: dict[str, dict[str, list[float]]]) -> list[str]:
+    """Methods from the highest IQM to the lowest (ties by name)."""
+    return sorted(aggs, key=lambda m: (-aggs[m]["IQM"][0], display(m)))
+
+
+METRIC_TITLES = {"IQM": "IQM (higher is better)", "Mean": "Mean (higher is better)",
+                 "Median": "Median (higher is better)", "OG": "Optimality gap (lower is better)"}
+
+
 def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    methods = sorted(aggs)
+    methods = by_iqm(aggs)[::-1]  # bottom to top: the highest IQM on top
+    colours = {m: f"C{i}" for i, m in enumerate(by_name(aggs))}
     width = 3.2 * len(METRICS)
-    caption = ("Point: the aggregate over runs (normalised by the expert score); bar: its 95% stratified-bootstrap "
-               "interval; colour: method.")
+    marked = [m for m in methods if m in PAPER_AGGREGATES]
+    caption = ("Methods from the highest IQM (top) down. Tick: the aggregate over runs (normalised by the expert "
+               "score); bar: its 95% stratified-bootstrap interval." + (
+                   " Open diamond: the paper's value (Fig. 1: 12 tasks, 2M pretraining frames, 12 seeds)."
+                   if marked else ""))
     text, lines = caption_text(label, caption, width)
     height = 0.5 * len(methods) + 1.3 + 0.18 * lines
     fig, axes = plt.subplots(1, len(METRICS), figsize=(width, height), squeeze=False)
     for ax, name in zip(axes[0], METRICS, strict=True):
         for i, m in enumerate(methods):
             p, lo, hi = aggs[m][name]
-            ax.barh(i, hi - lo, left=lo, height=0.6, alpha=0.6, color=f"C{i}")
+            ax.barh(i, hi - lo, left=lo, height=0.6, alpha=0.6, color=colours[m])
             ax.plot([p, p], [i - 0.3, i + 0.3], color="black")
-        ax.set_yticks(range(len(methods)), methods if name == METRICS[0] else [""] * len(methods))
+            if name in PAPER_AGGREGATES.get(m, {}):
+                ax.plot(PAPER_AGGREGATES[m][name], i, "D", ms=6, mfc="none", mec="black")
+        ax.set_yticks(range(len(methods)), [display(m) for m in methods] if name == METRICS[0] else [""] * len(methods))
         ax.set_ylim(-0.6, len(methods) - 0.4)
-        ax.set_title(name, fontsize=10)
+        ax.set_title(METRIC_TITLES[name], fontsize=10)
         ax.set_xlabel("expert-normalised score")
     fig.suptitle(text, fontsize=8)
     fig.tight_layout(rect=(0, 0, 1, 1 - (0.18 * lines + 0.1) / height))
@@ -315,11 +502,12 @@ def learning_curves(results: list[RunResult], kept: dict[str, list[int]], tasks:
 
 
 def curves_table(curves: dict, tasks: list[str]) -> list[str]:
-    methods = sorted({m for m, _ in curves})
+    methods = by_name({m for m, _ in curves})
     lines = []
     for t in tasks:
         frames = sorted({int(f) for m in methods for f in curves[(m, t)][0]})
-        lines += [f"### {t}", "", "| frame | " + " | ".join(methods) + " |", "|" + "---|" * (len(methods) + 1)]
+        lines += [f"### {t}", "", "| frame | " + " | ".join(map(display, methods)) + " |",
+                  "|" + "---|" * (len(methods) + 1)]
         for f in frames:
             cells = []
             for m in methods:
@@ -338,7 +526,7 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    methods = sorted({m for m, _ in curves})
+    methods = by_name({m for m, _ in curves})
     cols, rows, width = task_grid(len(tasks), 3.6)
     caption = (f"Evaluation return / expert score ({expert_table} table) against finetuning frames; line: mean over "
                "seeds, band: ± standard error; colour: method.")
@@ -350,7 +538,7 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
         ax = axes[k // cols][k % cols]
         for i, m in enumerate(methods):
             frames, mean, se, n = curves[(m, t)]
-            line, = ax.plot(frames / 1000, mean, marker="o", ms=3, color=f"C{i}", label=f"{m} ({n} seeds)")
+            line, = ax.plot(frames / 1000, mean, marker="o", ms=3, color=f"C{i}", label=f"{display(m)} ({n} seeds)")
             if n > 1:
                 ax.fill_between(frames / 1000, mean - se, mean + se, color=line.get_color(), alpha=0.2)
         ax.set_title(t, fontsize=10)
@@ -368,31 +556,38 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
 
 
 def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str], path: Path, label: str,
-                  expert_table: str) -> None:
-    """One panel per task: each method's final normalised return, every seed a dot, mean ± standard error."""
+                  expert_table: str, order: list[str]) -> None:
+    """One panel per task: each method's final normalised return, every seed a dot, mean ± standard error;
+    methods in `order`, top to bottom."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    methods = sorted(kept)
+    methods = order[::-1]
+    colours = {m: f"C{i}" for i, m in enumerate(by_name(kept))}
     cols, rows, width = task_grid(len(tasks), 3.2)
     caption = (f"Final evaluation return / expert score ({expert_table} table) per task; small dots: seeds; "
-               "large dot and bar: mean ± standard error over seeds; colour: method.")
+               "large dot and bar: mean ± standard error over seeds; dotted line: the expert score; methods from the "
+               "highest IQM (top) down.")
     text, lines = caption_text(label, caption, width)
     height = (0.35 * len(methods) + 1.0) * rows + 0.18 * lines + 0.3
+    scores = {(m, t): np.array([r.final_return for r in results if r.method == m and r.task == t
+                                and r.seed in kept[m]]) / urlb_env.expert_score(t, expert_table)
+              for m in methods for t in tasks}
+    right = max(1.05, 1.05 * max(float(v.max()) for v in scores.values()))  # a run may beat the expert score
     fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
     for k, t in enumerate(tasks):
         ax = axes[k // cols][k % cols]
         for i, m in enumerate(methods):
-            v = np.array([r.final_return for r in results if r.method == m and r.task == t and r.seed in kept[m]])
-            v = v / urlb_env.expert_score(t, expert_table)
-            ax.plot(v, np.full(len(v), i), "o", ms=3, color=f"C{i}", alpha=0.5)
+            v = scores[(m, t)]
+            ax.plot(v, np.full(len(v), i), "o", ms=3, color=colours[m], alpha=0.5)
             se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
-            ax.errorbar(v.mean(), i, xerr=se, fmt="o", ms=6, color=f"C{i}", capsize=3)
-        ax.set_yticks(range(len(methods)), methods if k % cols == 0 else [""] * len(methods))
+            ax.errorbar(v.mean(), i, xerr=se, fmt="o", ms=6, color=colours[m], capsize=3)
+        ax.set_yticks(range(len(methods)), [display(m) for m in methods] if k % cols == 0 else [""] * len(methods))
         ax.set_ylim(-0.6, len(methods) - 0.4)
-        ax.set_xlim(0, 1.05)
+        ax.set_xlim(0, right)
+        ax.axvline(1.0, color="grey", lw=0.8, ls=":")
         ax.set_title(t, fontsize=10)
         ax.set_xlabel("normalised return")
         ax.grid(alpha=0.3, axis="x")
@@ -441,24 +636,27 @@ def main(a: Args) -> dict:
         results = [r for r in results if r.task in a.tasks]
     matrices, kept, tasks, notes = build_matrices(results, a.expert_table, a.allow_missing)
     aggs = aggregates(matrices, a.reps, a.seed)
+    lasts = score_matrices(results, kept, tasks, a.expert_table, last_mean_score)
+    comps = comparisons(matrices, lasts, comparison_pairs(kept, a.labels), tasks, a.reps, a.seed)
+    paper = paper_order(matrices, tasks, a.expert_table)
     curves = learning_curves(results, kept, tasks, a.expert_table)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "aggregates.json").write_text(json.dumps(aggs, indent=2) + "\n")
+    (out / "comparisons.json").write_text(json.dumps({
+        "rule": verdicts.RULE, "score": "final evaluation return / expert score", "last_evaluations": LAST_EVALUATIONS,
+        "reps": a.reps, "seed": a.seed, "expert_table": a.expert_table, "tasks": tasks,
+        "display_names": {m: display(m) for m in by_name(kept)}, "comparisons": comps, "paper": paper},
+        indent=2) + "\n")
     budget = results[0].frames
-    lines = ["# URLB finetuning: aggregates", ""] + ([f"**{a.label}**", ""] if a.label else []) + [
+    lines = ["# URLB finetuning: aggregates and comparisons", ""] + ([f"**{a.label}**", ""] if a.label else []) + [
         f"Generated by `{command(a)}`: {len(results)} finished runs, "
         f"{budget:,} finetuning frames each, final evaluation return / expert score ({a.expert_table} table), "
         f"{len(tasks)} task(s): {', '.join(tasks)}. 95% stratified-bootstrap intervals, {a.reps:,} "
         f"replications. The paper's numbers (2M pretraining, 100k finetuning, 12 seeds, 12 tasks) are beside "
         "ours; they are comparable only when the budgets and tasks are the same.", "",
-        "| method | seeds | IQM | Mean | Median | OG | paper IQM | paper OG |", "|---|---|---|---|---|---|---|---|"]
-    for m in sorted(aggs):
-        cells = " | ".join(f"{aggs[m][k][0]:.3f} [{aggs[m][k][1]:.3f}, {aggs[m][k][2]:.3f}]" for k in METRICS)
-        ref = PAPER_AGGREGATES.get(m, {})
-        lines.append(f"| {m} | {len(kept[m])} | {cells} | {ref.get('IQM', '-')} | {ref.get('OG', '-')} |")
-    lines += ["", "## Per task (final return, mean ± standard error over seeds)", "",
-              *per_task_table(results, kept, tasks), ""]
+        *aggregates_section(aggs, kept), *comparisons_section(comps, tasks), *paper_section(paper),
+        "## Per task (final return, mean ± standard error over seeds)", "", *per_task_table(results, kept, tasks), ""]
     if notes or unfinished:
         lines += ["## Left out", "", *[f"- {n}" for n in notes], *[f"- {u}" for u in unfinished], ""]
     (out / "report.md").write_text("\n".join(lines))
@@ -469,7 +667,7 @@ def main(a: Args) -> dict:
         *curves_table(curves, tasks)]))
     plot(aggs, out / "aggregates.png", a.label)
     plot_curves(curves, tasks, out / "curves.png", a.label, a.expert_table)
-    plot_per_task(results, kept, tasks, out / "per_task.png", a.label, a.expert_table)
+    plot_per_task(results, kept, tasks, out / "per_task.png", a.label, a.expert_table, by_iqm(aggs))
     print("\n".join(lines))
     return aggs
 

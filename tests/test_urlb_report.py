@@ -11,13 +11,17 @@ import urlb_env
 import urlb_report
 
 
-def finetune_run(root: Path, method: str, task: str, seed: int, ret: float, frames=1000, last=None, header=None):
+def finetune_run(root: Path, method: str, task: str, seed: int, ret: float, frames=1000, last=None, header=None,
+                 earlier=(1.0,)):
+    """A finished finetuning run whose evaluations return `earlier` (at evenly spaced frames), then `ret` at
+    frame `last` (default: the budget, `frames`)."""
     d = root / task / method / f"seed{seed}"
     d.mkdir(parents=True)
     (d / "config.json").write_text(json.dumps({"exp_name": method, "env_id": task, "seed": seed, "mode": "finetune",
                                                "num_train_frames": frames}))
     header = header or "frame,episode_reward,normalized_score"
-    (d / "eval.csv").write_text(f"{header}\n{frames // 2},1.0,0.0\n{last or frames},{ret},0.0\n")
+    rows = [f"{frames * (i + 1) // (len(earlier) + 1)},{v},0.0" for i, v in enumerate(earlier)]
+    (d / "eval.csv").write_text("\n".join([header, *rows, f"{last or frames},{ret},0.0"]) + "\n")
     return d
 
 
@@ -49,6 +53,9 @@ def test_urlb_aggregates_match_direct_formulas(tmp_path):
     assert set(saved) == {"husd_ddpg", "cic_ddpg"} and len(saved["husd_ddpg"]["IQM"]) == 3
     report = (tmp_path / "out" / "report.md").read_text()
     assert "0.7962" in report and "964 ± 4" in report  # the paper's numbers beside ours
+    rows = [line.split(" | ")[0] for line in report.split("## Aggregates")[1].split("##")[0].splitlines()
+            if line.startswith("| ") and "---" not in line][1:]
+    assert rows == ["| " + urlb_report.display(m) for m in sorted(aggs, key=lambda m: -aggs[m]["IQM"][0])]
     assert (tmp_path / "out" / "aggregates.png").stat().st_size > 0
     again = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out2"), reps=500))
     assert again == aggs  # seeded bootstrap
@@ -115,7 +122,7 @@ def test_urlb_missing_runs_are_named_or_dropped(tmp_path):
     assert with_moss == aggs  # the others' numbers do not move
     report = (tmp_path / "o2" / "report.md").read_text()
     assert "moss_ddpg: left out (has no finished run on task(s) ['walker_run']" in report
-    assert "| moss_ddpg |" not in report
+    assert "| MOSS |" not in report
     assert f"--out {tmp_path / 'o2'} --reps 100 --allow-missing`" in report  # the command that reproduces it
     alone = tmp_path / "alone"
     finetune_run(alone, "moss_ddpg", "walker_stand", 0, 500.0)
@@ -160,3 +167,92 @@ def test_paper_reference_table():
     assert urlb_report.PAPER_TABLE4["cic_ddpg"]["jaco_reach_top_right"] == (159.0, 8.0)
     assert urlb_report.PAPER_TABLE4["moss_ddpg"]["walker_flip"] == (772.0, 35.0)  # MOSS's row, under its exp_name
     assert set(urlb_report.PAPER_AGGREGATES) == {"husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg"}
+
+
+def test_urlb_comparisons_verdicts_and_the_robustness_check(tmp_path):
+    """HUSD is above the control at every evaluation of every seed: ahead on both scores. CIC ends level with the
+    control but was far above it just before: cannot tell on the final score, ahead on the mean of the last three
+    evaluations, and the report says that the two differ."""
+    root = tmp_path / "runs"
+    tasks = ("walker_stand", "walker_run")
+    for t in tasks:
+        e = urlb_env.expert_score(t, "husd")
+        for s in range(3):
+            finetune_run(root, "husd_ddpg", t, s, (0.85 + 0.01 * s) * e, earlier=(0.8 * e,) * 3)
+            finetune_run(root, "ddpg", t, s, (0.40 + 0.02 * s) * e, earlier=(0.4 * e,) * 3)
+            finetune_run(root, "cic_ddpg", t, s, (0.41 + 0.02 * s) * e, earlier=(0.4 * e, 0.9 * e, 0.9 * e))
+    urlb_report.main(urlb_report.Args(runs=str(root), out=str(tmp_path / "out"), reps=500))
+    saved = json.loads((tmp_path / "out" / "comparisons.json").read_text())
+    comps = {c["name"]: c for c in saved["comparisons"]}
+    assert list(comps) == ["HUSD vs CIC", "HUSD vs DDPG, no pretraining", "CIC vs DDPG, no pretraining"]
+    husd, ctl = comps["HUSD vs DDPG, no pretraining"], comps["CIC vs DDPG, no pretraining"]
+    assert husd["final"]["verdict"] == husd["last_mean"]["verdict"] == "ahead" and not husd["verdicts_differ"]
+    assert (ctl["final"]["verdict"], ctl["last_mean"]["verdict"], ctl["verdicts_differ"]) == ("cannot tell", "ahead",
+                                                                                             True)
+    assert comps["HUSD vs CIC"]["final"]["verdict"] == "ahead"
+    # the points against direct formulas: IQM difference, probability of improvement, per-task mean difference
+    x = np.array([[0.85 + 0.01 * s] * 2 for s in range(3)])
+    y = np.array([[0.40 + 0.02 * s] * 2 for s in range(3)])
+    assert husd["final"]["difference"][0] == pytest.approx(trim_mean(x.ravel(), 0.25) - trim_mean(y.ravel(), 0.25))
+    assert husd["final"]["improvement"][0] == 1.0
+    assert ctl["final"]["improvement"][0] == pytest.approx(6 / 9)  # 0.41, 0.43, 0.45 against 0.40, 0.42, 0.44
+    diff = husd["per_task"]["walker_run"]
+    assert diff["difference"] == pytest.approx(0.45 - 0.01, abs=1e-9)
+    assert diff["se"] == pytest.approx(np.sqrt(x[:, 0].var(ddof=1) / 3 + y[:, 0].var(ddof=1) / 3))
+    run = next(r for r in urlb_report.collect(root)[0] if (r.method, r.task, r.seed) == ("cic_ddpg", "walker_run", 0))
+    assert urlb_report.last_mean_score(run) == pytest.approx(np.mean([0.9, 0.9, 0.41]) * 796)  # the last three
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert saved["rule"] == urlb_report.verdicts.RULE and saved["rule"] in report
+    for c in saved["comparisons"]:  # every comparison is a row of report.md, cell by cell
+        assert "| " + " | ".join(urlb_report.comparison_cells(c).values()) + " |" in report
+    assert "| CIC vs DDPG, no pretraining |" in report and "ahead (differs)" in report
+    assert "Verdicts that differ between the two: CIC vs DDPG, no pretraining." in report
+
+
+def test_urlb_comparison_pairs():
+    methods = ["ddpg", "moss_ddpg", "husd_ddpg", "cic_ddpg"]
+    assert urlb_report.comparison_pairs(methods) == [("husd_ddpg", "cic_ddpg"), ("husd_ddpg", "moss_ddpg"),
+                                                     ("husd_ddpg", "ddpg"), ("cic_ddpg", "ddpg"), ("moss_ddpg", "ddpg")]
+    assert urlb_report.comparison_pairs(["cic_ddpg", "apt_ddpg"]) == []  # neither HUSD nor the control
+    labelled = ["ddpg (new)", "ddpg (old)", "cic_ddpg (old)", "cic_ddpg (new)", "apt_ddpg (new)"]
+    assert urlb_report.comparison_pairs(labelled, ("new", "old")) == [("cic_ddpg (new)", "cic_ddpg (old)"),
+                                                                      ("ddpg (new)", "ddpg (old)")]
+    assert urlb_report.display("ddpg (hard clamp)") == "DDPG, no pretraining (hard clamp)"
+    assert urlb_report.display("husd_ddpg_lam100") == "husd_ddpg_lam100"
+
+
+def test_urlb_paper_order():
+    """Per task, the order here and in Table 4 over the methods both have, normalised by the same expert score."""
+    finals = {"husd_ddpg": np.array([[0.90, 0.50], [0.92, 0.52]]), "cic_ddpg": np.array([[0.95, 0.60], [0.97, 0.62]]),
+              "ddpg": np.array([[0.5, 0.2], [0.5, 0.2]])}  # the control has no row in Table 4
+    got = urlb_report.paper_order(finals, ["walker_stand", "walker_run"], "husd")
+    stand, run = got["walker_stand"], got["walker_run"]
+    assert [m for m, _ in stand["ours"]] == ["cic_ddpg", "husd_ddpg"] and stand["ours"][0][1] == pytest.approx(0.96)
+    assert stand["paper"] == [("husd_ddpg", pytest.approx(964 / 984)), ("cic_ddpg", pytest.approx(938 / 984))]
+    assert stand["pairs_same_order"] == [0, 1] and run["pairs_same_order"] == [1, 1]  # Table 4: CIC 418, HUSD 394
+    cic = stand["focus"][0]
+    assert cic["b"] == "cic_ddpg" and cic["order"] == "reversed" and cic["ours"][0] == pytest.approx(-0.05)
+    assert cic["paper"] == pytest.approx([(964 - 938) / 984, np.hypot(4, 7) / 984])
+    assert run["focus"][0]["order"] == "same"
+    assert stand["focus"][1] == {"b": "ddpg", "ours": [pytest.approx(0.41), pytest.approx(0.01)], "paper": None,
+                                 "order": "?"}
+
+
+STUDY = Path(__file__).resolve().parents[1] / "results" / "urlb_reduced"
+
+
+def test_committed_study_verdicts_do_not_hang_on_the_bootstrap_seed():
+    """The reduced study's verdicts are the same for bootstrap seeds 0-4, on both scores; and the committed
+    comparisons.json is what the code computes from the committed runs."""
+    saved = json.loads((STUDY / "comparisons.json").read_text())
+    results, _ = urlb_report.collect(STUDY)
+    finals, kept, tasks, _ = urlb_report.build_matrices(results, saved["expert_table"], True)
+    lasts = urlb_report.score_matrices(results, kept, tasks, saved["expert_table"], urlb_report.last_mean_score)
+    pairs = urlb_report.comparison_pairs(kept)
+    assert [(c["a"], c["b"]) for c in saved["comparisons"]] == pairs
+    want = [(c["final"]["verdict"], c["last_mean"]["verdict"]) for c in saved["comparisons"]]
+    for seed in range(5):
+        comps = urlb_report.comparisons(finals, lasts, pairs, tasks, saved["reps"], seed)
+        assert [(c["final"]["verdict"], c["last_mean"]["verdict"]) for c in comps] == want, f"bootstrap seed {seed}"
+        if seed == saved["seed"]:
+            assert json.loads(json.dumps(comps)) == saved["comparisons"]
