@@ -1,13 +1,18 @@
-"""The documentation against the repository: links resolve, generated pages are current, the README stays short."""
+"""The documentation against the repository: links resolve, generated pages are current, the README stays short,
+every verdict the docs state is the one its report computed."""
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
 import pytest
 
 import bench
+import maze_report
+import urlb_report
+import verdicts
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -72,3 +77,88 @@ def test_each_script_points_to_its_page(script):
     page = (ROOT / "docs" / f"{script}.md").read_text()
     sections = re.findall(r"^## (.+)$", page, flags=re.M)
     assert sections == ["Overview", "Usage", "Logged metrics", "Implementation details", "Experiment results"]
+
+
+VERDICT_MARK = re.compile(r"^<!-- verdicts: (\S+) -->$")
+VERDICT_WORDS = re.compile(r"\b(ahead|behind|cannot tell)\b", re.I)
+# the sections whose comparative claims must come from a report: (page, heading)
+CLAIM_SECTIONS = [("README.md", "### The maze (the paper's Sec. 4.1)"), ("README.md", "### URLB"),
+                  ("docs/urlb.md", "## The from-scratch control"), ("docs/urlb.md", "## URLB at reduced scale"),
+                  ("docs/maze_study.md", "## Results and the paper's claims")]
+
+
+def cells(row: str) -> list[str]:
+    return [c.strip() for c in row.strip().strip("|").split("|")]
+
+
+def verdict_tables(text: str) -> list[tuple[str, list[dict[str, str]], tuple[int, int]]]:
+    """Each table right after a `<!-- verdicts: FILE -->` line: FILE, its rows as {header: cell}, and the span
+    of lines (marker to last row)."""
+    lines, found = text.splitlines(), []
+    for i, line in enumerate(lines):
+        m = VERDICT_MARK.match(line)
+        if not m:
+            continue
+        j = i + 1
+        while j < len(lines) and not lines[j].strip():
+            j += 1
+        table = []
+        while j < len(lines) and lines[j].startswith("|"):
+            table.append(lines[j])
+            j += 1
+        head = cells(table[0]) if table else []
+        found.append((m.group(1), [dict(zip(head, cells(r), strict=True)) for r in table[2:]], (i, j)))
+    return found
+
+
+def report_cells(path: Path) -> dict[str, dict[str, str]]:
+    """{comparison name: its cells} of a report's JSON: comparisons.json (urlb_report.py) or summary.json
+    (maze_report.py), formatted as the report's own table formats them."""
+    module = urlb_report if path.name == "comparisons.json" else maze_report
+    return {c["name"]: module.comparison_cells(c) for c in json.loads(path.read_text())["comparisons"]}
+
+
+def test_verdict_tables_parse():
+    text = "x\n<!-- verdicts: a.json -->\n\n| comparison | verdict |\n|---|---|\n| A vs B | ahead |\n\nafter"
+    assert verdict_tables(text) == [("a.json", [{"comparison": "A vs B", "verdict": "ahead"}], (1, 6))]
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_every_verdict_in_the_docs_is_the_reports(page):
+    """Each table under a `<!-- verdicts: FILE -->` marker holds rows of FILE's comparisons: every cell is the
+    report's own, the verdict among them."""
+    for target, rows, _ in verdict_tables(page.read_text()):
+        want = report_cells(ROOT / target)
+        assert rows, f"{page.name}: the verdict table of {target} is empty"
+        for row in rows:
+            name = row["comparison"]
+            assert name in want, f"{page.name}: {name!r} is no comparison of {target}"
+            assert "verdict" in row and set(row) <= set(want[name]), f"{page.name}: {set(row) - set(want[name])}"
+            assert {k: want[name][k] for k in row} == row, f"{page.name}: {name} differs from {target}"
+
+
+def test_claim_sections_state_verdicts_only_in_verdict_tables():
+    """In the results sections, 'ahead', 'behind' and 'cannot tell' appear only in verdict tables and in the
+    rule, which docs/urlb.md states word for word as verdicts.RULE."""
+    assert verdicts.RULE in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    for name, heading in CLAIM_SECTIONS:
+        text = (ROOT / name).read_text()
+        lines = text.splitlines()
+        for _, _, (a, b) in verdict_tables(text):
+            lines[a:b] = [""] * (b - a)
+        start = lines.index(heading)
+        level = heading.split()[0]
+        end = next((i for i in range(start + 1, len(lines)) if re.match(rf"#{{1,{len(level)}}} ", lines[i])),
+                   len(lines))
+        section = " ".join(" ".join(lines[start:end]).split()).replace(verdicts.RULE, "")
+        assert not VERDICT_WORDS.findall(section), f"{name}, {heading}: {VERDICT_WORDS.findall(section)}"
+
+
+def test_committed_results_hold_no_machine_paths():
+    """No committed run's config.json or adopted_from.json names a folder of the machine that made it."""
+    found = []
+    for path in sorted((ROOT / "results").rglob("*.json")):
+        if path.name in ("config.json", "adopted_from.json"):
+            found += [f"{path.relative_to(ROOT)}: {k}" for k, v in json.loads(path.read_text()).items()
+                      if isinstance(v, str) and v.startswith("/")]
+    assert not found
