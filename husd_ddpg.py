@@ -143,8 +143,9 @@ class Args:
     """divide the kNN distances by their running variance (CIC)"""
 
     # HUSD's disentanglement reward
-    mmd_lambda: float = 15.0
-    """weight lambda of the MMD reward (the paper's values lie in [1e2, 1e4]; why 15: docs/husd.md, HUSD's MMD term)"""
+    mmd_lambda: float | None = None
+    """weight lambda of the MMD reward (default: 15 on the maze, 1000 on URLB; the paper's values lie in [1e2, 1e4];
+    why: docs/husd.md and docs/urlb.md, "HUSD's lambda on URLB")"""
     intrinsic_reward_scale: float = 1.0
     """multiplies the whole pretraining reward r_entropy + lambda * r_mmd: the same objective, on another scale
     for the critic (1 = the paper's; the maze study's rescaled lambda runs use 15 / lambda)"""
@@ -789,6 +790,8 @@ def resolve_algorithm(args: Args) -> None:
         raise ValueError(f"--knn-k must be below --batch-size ({args.batch_size}), got {args.knn_k}")
     if not all(b > 0 and math.isfinite(b) for b in args.mmd_bandwidths) or not args.mmd_bandwidths:
         raise ValueError(f"--mmd-bandwidths must be positive and finite, got {args.mmd_bandwidths}")
+    if args.mmd_lambda is None:  # the maze's value, and URLB's from the pilot (results/urlb_pilot/mmd_share.json)
+        args.mmd_lambda = 1000.0 if big else 15.0
     if args.mmd_lambda < 0 or not math.isfinite(args.mmd_lambda):
         raise ValueError(f"--mmd-lambda must be finite and >= 0, got {args.mmd_lambda}")
     if not (args.intrinsic_reward_scale > 0 and math.isfinite(args.intrinsic_reward_scale)):

@@ -127,3 +127,17 @@ def test_the_rule_takes_the_smallest_candidate_whose_mmd_term_pulls_as_hard(tmp_
     assert choice["ratios"] == {"100": pytest.approx(0.9), "1000": pytest.approx(1.2), "10000": pytest.approx(9.0)}
     write_run(tmp_path / "x" / "seed0", 1000.0, "raw", steps, ent, 0.2 * ent, frames=10000)  # seeds are averaged
     assert urlb_mmd.choose_lambda(urlb_mmd.find_shares([tmp_path]))["mmd_lambda"] == 10000.0
+
+
+def test_husd_takes_the_pilots_lambda_on_urlb_and_15_on_the_maze():
+    import json as json_
+    from pathlib import Path
+
+    import husd_ddpg
+
+    chosen = json_.loads((Path(__file__).parent.parent / "results/urlb_pilot/mmd_share.json").read_text())["choice"]
+    urlb, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id="walker", hidden_dim=32, batch_size=64))
+    maze, _ = husd_ddpg.resolve(husd_ddpg.Args(hidden_dim=32, batch_size=64))
+    assert urlb.mmd_lambda == chosen["mmd_lambda"] and maze.mmd_lambda == 15.0
+    given, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id="walker", hidden_dim=32, batch_size=64, mmd_lambda=15.0))
+    assert given.mmd_lambda == 15.0
