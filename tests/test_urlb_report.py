@@ -246,7 +246,9 @@ def test_committed_study_verdicts_do_not_hang_on_the_bootstrap_seed():
     comparisons.json is what the code computes from the committed runs."""
     saved = json.loads((STUDY / "comparisons.json").read_text())
     results, _ = urlb_report.collect(STUDY)
+    results = [r for r in results if r.task in saved["tasks"]]  # the tasks the report covers (its --tasks)
     finals, kept, tasks, _ = urlb_report.build_matrices(results, saved["expert_table"], True)
+    assert tasks == saved["tasks"]
     lasts = urlb_report.score_matrices(results, kept, tasks, saved["expert_table"], urlb_report.last_mean_score)
     pairs = urlb_report.comparison_pairs(kept)
     assert [(c["a"], c["b"]) for c in saved["comparisons"]] == pairs
