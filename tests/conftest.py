@@ -1,18 +1,32 @@
-"""Test-wide settings: CPU only (the bit-exact tests must never run silently on CUDA), no W&B, a headless
-matplotlib backend; the helpers and the tiny walker snapshots the algorithm tests share."""
+"""Test-wide settings: no CUDA for a test that does not ask for it (the bit-exact tests must never run silently
+on a GPU), no W&B, a headless matplotlib backend; the helpers and the tiny walker snapshots the algorithm tests
+share."""
 
 import dataclasses
 import importlib
 import os
 
-os.environ["CUDA_VISIBLE_DEVICES"] = ""  # before torch is imported anywhere
 os.environ.setdefault("WANDB_MODE", "disabled")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import pytest  # noqa: E402
+import torch  # noqa: E402
 
 SCRIPTS = ["husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg", "moss_ddpg"]
 TINY = {"batch_size": 32, "hidden_dim": 32, "num_seed_frames": 200, "progress": False, "threads": 1, "cuda": False}
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "cuda: sees the GPU (every other test runs with CUDA hidden); skipped without")
+
+
+@pytest.fixture(autouse=True)
+def cuda_hidden_unless_asked(request, monkeypatch):
+    """A test not marked `cuda` sees no GPU, in this process (torch.cuda.is_available) and in the processes it
+    starts (CUDA_VISIBLE_DEVICES)."""
+    if request.node.get_closest_marker("cuda") is None:
+        monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "")
+        monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
 
 
 def load(script):
@@ -20,11 +34,52 @@ def load(script):
 
 
 def run(script, run_dir, **kw):
-    """main() of a script with the tiny settings; flags a script does not have (APT has no skill sweep) are
-    dropped."""
+    """main() of a script with the tiny settings. A flag the script does not have is an error, so that a renamed
+    flag cannot leave a test testing nothing; pass script-specific flags only to the scripts that have them."""
     mod = load(script)
     flags = {f.name for f in dataclasses.fields(mod.Args) if f.init}
-    return mod.main(mod.Args(run_dir=str(run_dir), **{k: v for k, v in {**TINY, **kw}.items() if k in flags}))
+    unknown = sorted(set(kw) - flags)
+    if unknown:
+        raise TypeError(f"{script} has no flag(s) {unknown}")
+    return mod.main(mod.Args(run_dir=str(run_dir), **{**TINY, **kw}))
+
+
+def sweep_flags(script, skills, steps):
+    """The flags of a short finetuning sweep of `skills` candidates, `steps` steps each: BeCL sweeps its one-hot
+    skills (only the steps are set), APT has no sweep."""
+    return {"apt_ddpg": {}, "becl_ddpg": {"sweep_steps_per_skill": steps}}.get(
+        script, {"num_sweep_skills": skills, "sweep_steps_per_skill": steps})
+
+
+def crash_after(monkeypatch, env_class, calls):
+    """Make the calls-th `env_class.step` (training and evaluation steps together) raise KeyboardInterrupt, as a
+    kill would; returns a function that puts the real step back."""
+    real = env_class.step
+    n = {"k": 0}
+
+    def step(self, action):
+        n["k"] += 1
+        if n["k"] == calls:
+            raise KeyboardInterrupt("killed")
+        return real(self, action)
+
+    monkeypatch.setattr(env_class, "step", step)
+    return lambda: monkeypatch.setattr(env_class, "step", real)
+
+
+def snapshot_weights(path, parts=("actor", "critic")):
+    """{part: state dict} of a snapshot file."""
+    snap = torch.load(path, weights_only=False)
+    return {part: snap[part] for part in parts}
+
+
+def assert_same_weights(a, b):
+    """Two {part: state dict} hold the same tensors, bit for bit."""
+    assert a.keys() == b.keys()
+    for part, sd in a.items():
+        assert sd.keys() == b[part].keys(), part
+        differ = [k for k in sd if not torch.equal(sd[k], b[part][k])]
+        assert not differ, f"{part}: {differ} differ"
 
 
 @pytest.fixture(scope="session")

@@ -4,12 +4,13 @@ finetuning from the snapshot, every error path, resume equality, NaN handling, a
 import dataclasses
 import json
 import math
+import os
 import time
 
 import numpy as np
 import pytest
 import torch
-from conftest import SCRIPTS, load, run
+from conftest import SCRIPTS, assert_same_weights, crash_after, load, run, snapshot_weights, sweep_flags
 
 import maze_env
 
@@ -41,8 +42,8 @@ def test_walker_finetune_from_snapshot_writes_eval_csv(script, walker_snapshots,
     snap = torch.load(walker_snapshots[script], weights_only=False)
     assert snap["exp_name"] == script and snap["domain"] == "walker" and snap["frame"] == 1000
     run(script, tmp_path, env_id="walker_stand", mode="finetune", snapshot_path=str(walker_snapshots[script]),
-        num_train_frames=1000, eval_every_frames=500, num_eval_episodes=1, num_sweep_skills=4,
-        sweep_steps_per_skill=50, buffer_size=5000)
+        num_train_frames=1000, eval_every_frames=500, num_eval_episodes=1, buffer_size=5000,
+        **sweep_flags(script, 4, 50))
     lines = (tmp_path / "eval.csv").read_text().splitlines()
     assert lines[0] == "frame,episode_reward,normalized_score"
     rows = [line.split(",") for line in lines[1:]]
@@ -93,6 +94,24 @@ def test_bad_flags(script, tmp_path, kw, err, match):
         run(script, tmp_path, **kw)
 
 
+def test_a_flag_the_script_lacks_is_an_error_not_dropped(tmp_path):
+    with pytest.raises(TypeError, match=r"apt_ddpg has no flag\(s\) \['num_sweep_skills'\]"):
+        run("apt_ddpg", tmp_path, num_sweep_skills=4)  # APT has no skill sweep
+    assert not (tmp_path / "config.json").exists()
+
+
+def test_cuda_is_hidden_from_a_test_that_does_not_ask_for_it():
+    assert not torch.cuda.is_available() and os.environ["CUDA_VISIBLE_DEVICES"] == ""
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_a_run_on_cuda_trains_and_writes_finite_weights(tmp_path):
+    run("husd_ddpg", tmp_path, num_train_frames=600, num_eval_trajectories=2, cuda=True)
+    snap = torch.load(tmp_path / "snapshot_600.pt", weights_only=False)
+    assert all(torch.isfinite(v).all() for part in ("actor", "critic", "cic") for v in snap[part].values())
+
+
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_existing_run_folder_is_never_overwritten(script, tmp_path):
     (tmp_path / "notes.txt").write_text("my results")
@@ -101,30 +120,16 @@ def test_existing_run_folder_is_never_overwritten(script, tmp_path):
     assert (tmp_path / "notes.txt").read_text() == "my results"
 
 
-def params(path):
-    snap = torch.load(path, weights_only=False)
-    return {f"{net}.{k}": v for net in ("actor", "critic") for k, v in snap[net].items()}
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     kw = {"env_id": "square_a", "num_train_frames": 1000, "num_eval_trajectories": 2, "seed": 3}
     run(script, tmp_path / "full", **kw)
 
-    calls = {"n": 0}
-    real_step = maze_env.MazeEnv.step
-
-    def crashing_step(self, action):
-        calls["n"] += 1
-        if calls["n"] == 780:
-            raise KeyboardInterrupt("killed")
-        return real_step(self, action)
-
-    monkeypatch.setattr(maze_env.MazeEnv, "step", crashing_step)
+    undo = crash_after(monkeypatch, maze_env.MazeEnv, 780)
     with pytest.raises(KeyboardInterrupt):
         run(script, tmp_path / "split", checkpoint_every=300, **kw)
-    monkeypatch.setattr(maze_env.MazeEnv, "step", real_step)
+    undo()
     ckpt = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)
     assert ckpt["step"] == 600  # checkpoints at 300 and 600 frames (episode ends), the crash at 780
     # a checkpoint written before a flag existed reads that flag as its default: missing "seed" means 0, not 3
@@ -145,8 +150,8 @@ def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     assert cfg["git_commit"] == "0" * 40 and cfg["resumed_at"] == [{"frame": 600, "git_commit": began["git_commit"]}]
     # the run's time adds the first process's share (up to its last checkpoint) to the resumed one's
     assert ckpt["elapsed_s"] > 0 and res["time_s"] == pytest.approx(ckpt["elapsed_s"] + res["time_s_this_process"])
-    a, b = params(tmp_path / "full" / "snapshot_1000.pt"), params(tmp_path / "split" / "snapshot_1000.pt")
-    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert_same_weights(snapshot_weights(tmp_path / "full" / "snapshot_1000.pt"),
+                        snapshot_weights(tmp_path / "split" / "snapshot_1000.pt"))
     # a finished run resumed again does nothing
     assert run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)["frames"] == 1000
 
@@ -353,9 +358,8 @@ def test_husd_without_its_mmd_term_is_cic(tmp_path):
     a = np.load(tmp_path / "cic" / "trajectories.npz")["positions"]
     b = np.load(tmp_path / "husd" / "trajectories.npz")["positions"]
     np.testing.assert_array_equal(a, b)
-    pa, pb = (torch.load(tmp_path / d / "snapshot_1000.pt", weights_only=False) for d in ("cic", "husd"))
-    for part in ("actor", "critic", "cic"):
-        assert all(torch.equal(pa[part][k], pb[part][k]) for k in pa[part])
+    assert_same_weights(*(snapshot_weights(tmp_path / d / "snapshot_1000.pt", ("actor", "critic", "cic"))
+                          for d in ("cic", "husd")))
     run("husd_ddpg", tmp_path / "husd15", mmd_lambda=15.0, **kw)  # the MMD term does change the run
     assert not np.array_equal(a, np.load(tmp_path / "husd15" / "trajectories.npz")["positions"])
 
@@ -462,3 +466,4 @@ def test_moss_run_switches_to_the_control_half_mid_episode(tmp_path, monkeypatch
     assert (z[:, :25, 10:] == 0).all() and (z[:, :25, :10].sum(2) == 1).all()  # explore: the first half
     assert (z[:, 25:, :10] == 0).all() and (z[:, 25:, 10:].sum(2) == 1).all()  # control: the second half
     assert (z[:, :25] == z[:, :1]).all() and (z[:, 25:] == z[:, 25:26]).all()  # one skill per part
+

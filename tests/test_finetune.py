@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import SCRIPTS, load, run
+from conftest import SCRIPTS, assert_same_weights, crash_after, load, run, snapshot_weights, sweep_flags
 
 import urlb_env
 
@@ -55,7 +55,7 @@ def test_skill_sweep_keeps_the_candidate_with_the_best_reward(script, walker_sna
     monkeypatch.setattr(urlb_env.URLBEnv, "step", step)
     skills = 16 if script == "becl_ddpg" else 6
     run(script, tmp_path, snapshot_path=str(walker_snapshots[script]), num_train_frames=skills * 40 + 200,
-        num_sweep_skills=6, sweep_steps_per_skill=40, eval_every_frames=10**6, **FT)
+        eval_every_frames=10**6, **sweep_flags(script, 6, 40), **FT)
     training = [z for explore_, z in log if explore_]
     swept = np.array(training[: skills * 40])
     after = np.array(training[skills * 40:])
@@ -113,8 +113,8 @@ def test_loading_a_snapshot_keeps_actor_and_critic_trunk_and_resets_the_heads(sc
 
     monkeypatch.setattr(mod.Agent, "update", update)
     snap = torch.load(walker_snapshots[script], weights_only=False)
-    run(script, tmp_path, snapshot_path=str(walker_snapshots[script]), num_train_frames=400, num_sweep_skills=2,
-        sweep_steps_per_skill=50, eval_every_frames=10**6, **FT)
+    run(script, tmp_path, snapshot_path=str(walker_snapshots[script]), num_train_frames=400, eval_every_frames=10**6,
+        **sweep_flags(script, 2, 50), **FT)
     assert all(torch.equal(seen["actor"][k], v) for k, v in snap["actor"].items())
     for k, v in snap["critic"].items():
         if k.startswith("trunk."):
@@ -162,21 +162,6 @@ def test_from_scratch_control_is_the_same_run_from_every_script(tmp_path):
     assert len(csvs) == 1 and len(csvs.pop().splitlines()) == 3  # header, frames 300 and 600
 
 
-def crash_after(monkeypatch, calls: int):
-    """Make the calls-th URLBEnv.step (training and evaluation steps together) raise KeyboardInterrupt."""
-    real = urlb_env.URLBEnv.step
-    n = {"k": 0}
-
-    def step(self, action):
-        n["k"] += 1
-        if n["k"] == calls:
-            raise KeyboardInterrupt("killed")
-        return real(self, action)
-
-    monkeypatch.setattr(urlb_env.URLBEnv, "step", step)
-    return real
-
-
 def final_weights(monkeypatch, mod):
     """Patch Agent.update to remember the agent; returns a function giving copies of its networks' weights."""
     holder = {}
@@ -197,23 +182,21 @@ def test_urlb_finetuning_resumes_bit_for_bit(script, walker_snapshots, tmp_path,
     """Killed mid-sweep (checkpoint at 1000, sweep until 1600) and killed after the sweep (checkpoint at 2000,
     after the evaluation of that frame): both resume to the uninterrupted run's eval.csv and final weights."""
     kw = {**FT, "snapshot_path": str(walker_snapshots[script]), "num_train_frames": 3000, "eval_every_frames": 1000,
-          "num_sweep_skills": 4, "sweep_steps_per_skill": 400 if script != "becl_ddpg" else 100}
+          **sweep_flags(script, 4, 100 if script == "becl_ddpg" else 400)}
     mod = load(script)
     weights_now = final_weights(monkeypatch, mod)
     run(script, tmp_path / "full", checkpoint_every=1000, **kw)
     full = weights_now()
     # step calls: 1000 training + 1000 per evaluation (one episode at 1000, 2000, ...)
     for name, calls, ckpt_step in (("mid_sweep", 2300, 1000), ("after_sweep", 4500, 2000)):
-        real = crash_after(monkeypatch, calls)
+        undo = crash_after(monkeypatch, urlb_env.URLBEnv, calls)
         with pytest.raises(KeyboardInterrupt):
             run(script, tmp_path / name, checkpoint_every=1000, **kw)
-        monkeypatch.setattr(urlb_env.URLBEnv, "step", real)
+        undo()
         assert torch.load(tmp_path / name / "checkpoint.pt", weights_only=False)["step"] == ckpt_step
         run(script, tmp_path / name, checkpoint_every=1000, resume=True, **kw)
         assert (tmp_path / name / "eval.csv").read_text() == (tmp_path / "full" / "eval.csv").read_text()
-        resumed = weights_now()
-        for part, sd in full.items():
-            assert all(torch.equal(sd[k], resumed[part][k]) for k in sd), (name, part)
+        assert_same_weights(full, weights_now())
 
 
 @pytest.mark.slow
@@ -222,19 +205,17 @@ def test_urlb_pretraining_resumes_bit_for_bit(script, tmp_path, monkeypatch):
     kw = {"env_id": "walker", "num_train_frames": 2000, "eval_every_frames": 1000, "num_eval_episodes": 1,
           "buffer_size": 5000, "snapshot_frames": (1000,)}
     full = run(script, tmp_path / "full", **kw)
-    real = crash_after(monkeypatch, 2500)  # after the checkpoint and evaluation at 1000
+    undo = crash_after(monkeypatch, urlb_env.URLBEnv, 2500)  # after the checkpoint and evaluation at 1000
     with pytest.raises(KeyboardInterrupt):
         run(script, tmp_path / "split", checkpoint_every=1000, **kw)
-    monkeypatch.setattr(urlb_env.URLBEnv, "step", real)
+    undo()
     split = run(script, tmp_path / "split", checkpoint_every=1000, resume=True, **kw)
     # done.json: the evaluations (an episode of 1000 steps each) take some, not all, of the run's seconds
     for res in (full, split):
         assert 0 < res["eval_time_s"] < res["time_s"]
     assert (tmp_path / "split" / "eval.csv").read_text() == (tmp_path / "full" / "eval.csv").read_text()
     for frame in (1000, 2000):
-        a, b = (torch.load(tmp_path / d / f"snapshot_{frame}.pt", weights_only=False) for d in ("full", "split"))
-        for part in ("actor", "critic"):
-            assert all(torch.equal(a[part][k], b[part][k]) for k in a[part]), (frame, part)
+        assert_same_weights(*(snapshot_weights(tmp_path / d / f"snapshot_{frame}.pt") for d in ("full", "split")))
 
 
 @pytest.mark.slow

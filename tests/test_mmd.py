@@ -282,6 +282,7 @@ def test_errors_are_clear(call, match):
         call()
 
 
+@pytest.mark.cuda
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_cuda_matches_cpu():
     x, y = rand(300, 8, seed=50), rand(300, 8, seed=51)
