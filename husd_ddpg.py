@@ -581,6 +581,7 @@ def main(args: Args) -> dict:
                 loop.next_ckpt += args.checkpoint_every * max(1, (loop.step - loop.next_ckpt) // args.checkpoint_every
                                                               + 1)
                 check_finite(loop.sums, loop.step)  # never checkpoint a diverged run: the last good checkpoint stays
+                log.write_scalars()
                 save_checkpoint(run_dir, args, agent, rb, loop, env, eval_env, time.time() - start_time)
             obs, _ = env.reset()
             ep_return, ep_len, first = 0.0, 0, True
@@ -894,12 +895,13 @@ def save_checkpoint(run_dir: Path, args: Args, agent: Agent, rb: ReplayBuffer, l
                  "env_rng": env.unwrapped.rng_state(),
                  "eval_env_rng": None if eval_env is None else eval_env.unwrapped.rng_state(),
                  "sweep_scores": loop.sweep_scores, "chosen_skill": loop.chosen_skill,
+                 "n_updates": loop.n_updates, "sums": loop.sums,
                  "elapsed_s": None if loop.elapsed_s is None else loop.elapsed_s + seconds, "eval_s": loop.eval_s},
                 run_dir / "checkpoint.pt")
 
 
 def restore_checkpoint(checkpoint: dict, agent: Agent, rb: ReplayBuffer, loop: LoopState, env, eval_env) -> None:
-    """The inverse of `save_checkpoint`. Keys missing from older checkpoints read as: no time recorded."""
+    """The inverse of `save_checkpoint`. Keys missing from older checkpoints read as: no partial log sums, no time."""
     for k, mod in agent.modules().items():
         mod.load_state_dict(checkpoint["agent"][k])
     rb.load_state_dict(checkpoint["buffer"])
@@ -909,6 +911,8 @@ def restore_checkpoint(checkpoint: dict, agent: Agent, rb: ReplayBuffer, loop: L
     loop.gen_eval.set_state(checkpoint["gen_eval"])
     loop.step, loop.episode, loop.next_ckpt = checkpoint["step"], checkpoint["episode"], checkpoint["next_ckpt"]
     loop.sweep_scores, loop.chosen_skill = checkpoint["sweep_scores"], checkpoint["chosen_skill"]
+    loop.n_updates = checkpoint.get("n_updates", 0)
+    loop.sums = {k: v.to(agent.device) for k, v in checkpoint.get("sums", {}).items()}
     loop.elapsed_s, loop.eval_s = checkpoint.get("elapsed_s"), checkpoint.get("eval_s")
     env.unwrapped.set_rng_state(checkpoint["env_rng"])
     if eval_env is not None:
@@ -974,8 +978,10 @@ def atomic_write_json(path: Path, obj: dict) -> None:
 # Plumbing: logging
 # ---------------------------------------------------------------------------------------------
 class RunLog:
-    """The run's logs: config.json, TensorBoard events (and W&B with --track) and eval.csv (one row per
-    evaluation). A resumed run keeps the rows of eval.csv up to its checkpoint and logs the later ones again."""
+    """The run's logs: config.json, TensorBoard events (and W&B with --track), eval.csv (one row per
+    evaluation) and scalars.csv (every charts/ and losses/ scalar but the timing charts/SPS, as `tag,step,value`,
+    rows sorted by tag then step; written at every checkpoint and at the end). A resumed run keeps the rows of
+    both files up to its checkpoint and logs the later ones again."""
 
     def __init__(self, args: Args, run_dir: Path, device: torch.device, resumed_at: int | None):
         config = write_config(args, run_dir, device, resumed_at)
@@ -987,7 +993,7 @@ class RunLog:
         from torch.utils.tensorboard import SummaryWriter
 
         self.writer = SummaryWriter(str(run_dir))
-        self.eval_csv = run_dir / "eval.csv"
+        self.eval_csv, self.scalars_csv = run_dir / "eval.csv", run_dir / "scalars.csv"
         keep = []  # rows written before the checkpoint survive a resume; later ones are redone
         if resumed_at is not None and self.eval_csv.exists():
             with self.eval_csv.open() as f:
@@ -996,6 +1002,12 @@ class RunLog:
             w = csv.writer(f)
             w.writerow(["frame", "episode_reward", "normalized_score"])
             w.writerows([[r["frame"], r["episode_reward"], r["normalized_score"]] for r in keep])
+        self.scalars: dict[str, dict[int, float]] = {}  # tag -> step -> value (float32, as TensorBoard keeps it)
+        if resumed_at is not None and self.scalars_csv.exists():
+            with self.scalars_csv.open() as f:
+                for r in csv.DictReader(f):
+                    if int(r["step"]) <= resumed_at:
+                        self.scalars.setdefault(r["tag"], {})[int(r["step"])] = float(r["value"])
         self.expert = None
         if not args.is_maze:
             import urlb_env
@@ -1005,6 +1017,8 @@ class RunLog:
 
     def scalar(self, tag: str, value: float, step: int) -> None:
         self.writer.add_scalar(tag, value, step)
+        if tag != "charts/SPS":  # a timing, not a result
+            self.scalars.setdefault(tag, {})[step] = float(np.float32(value))
 
     def eval_row(self, frame: int, ret: float, score: float) -> None:
         self.writer.add_scalar("eval/episode_reward", ret, frame)
@@ -1012,7 +1026,15 @@ class RunLog:
         with self.eval_csv.open("a", newline="") as f:
             csv.writer(f).writerow([frame, f"{ret:.4f}", f"{score:.6f}"])
 
+    def write_scalars(self) -> None:
+        rows = [f"{tag},{step},{value:.6g}" for tag in sorted(self.scalars) for step, value in
+                sorted(self.scalars[tag].items())]
+        tmp = self.scalars_csv.with_name(self.scalars_csv.name + ".tmp")
+        tmp.write_text("\n".join(["tag,step,value", *rows]) + "\n")
+        os.replace(tmp, self.scalars_csv)
+
     def close(self) -> None:
+        self.write_scalars()
         self.writer.close()
 
 

@@ -19,7 +19,8 @@ import maze_env
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_maze_pretraining_end_to_end(script, tmp_path):
     res = run(script, tmp_path, env_id="square_a", num_train_frames=600, num_eval_trajectories=3)
-    for f in ("config.json", "trajectories.npz", "skills.png", "metrics.json", "snapshot_600.pt", "done.json"):
+    for f in ("config.json", "trajectories.npz", "skills.png", "metrics.json", "snapshot_600.pt", "done.json",
+              "scalars.csv"):
         assert (tmp_path / f).is_file(), f
     assert not (tmp_path / "checkpoint.pt").exists()
     cfg = json.loads((tmp_path / "config.json").read_text())
@@ -152,6 +153,7 @@ def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     assert ckpt["elapsed_s"] > 0 and res["time_s"] == pytest.approx(ckpt["elapsed_s"] + res["time_s_this_process"])
     assert_same_weights(snapshot_weights(tmp_path / "full" / "snapshot_1000.pt"),
                         snapshot_weights(tmp_path / "split" / "snapshot_1000.pt"))
+    assert (tmp_path / "split" / "scalars.csv").read_text() == (tmp_path / "full" / "scalars.csv").read_text()
     # a finished run resumed again does nothing
     assert run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)["frames"] == 1000
 

@@ -12,6 +12,7 @@ import pytest
 import torch
 from conftest import SCRIPTS, assert_same_weights, crash_after, load, run, snapshot_weights, sweep_flags
 
+import maze_report
 import urlb_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -180,7 +181,8 @@ def final_weights(monkeypatch, mod):
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_urlb_finetuning_resumes_bit_for_bit(script, walker_snapshots, tmp_path, monkeypatch):
     """Killed mid-sweep (checkpoint at 1000, sweep until 1600) and killed after the sweep (checkpoint at 2000,
-    after the evaluation of that frame): both resume to the uninterrupted run's eval.csv and final weights."""
+    after the evaluation of that frame, before the log of step 2198): both resume to the uninterrupted run's
+    eval.csv, scalars.csv and final weights."""
     kw = {**FT, "snapshot_path": str(walker_snapshots[script]), "num_train_frames": 3000, "eval_every_frames": 1000,
           **sweep_flags(script, 4, 100 if script == "becl_ddpg" else 400)}
     mod = load(script)
@@ -195,27 +197,48 @@ def test_urlb_finetuning_resumes_bit_for_bit(script, walker_snapshots, tmp_path,
         undo()
         assert torch.load(tmp_path / name / "checkpoint.pt", weights_only=False)["step"] == ckpt_step
         run(script, tmp_path / name, checkpoint_every=1000, resume=True, **kw)
-        assert (tmp_path / name / "eval.csv").read_text() == (tmp_path / "full" / "eval.csv").read_text()
+        for f in ("eval.csv", "scalars.csv"):
+            assert (tmp_path / name / f).read_text() == (tmp_path / "full" / f).read_text(), (name, f)
         assert_same_weights(full, weights_now())
+    assert "losses/critic_loss,2198," in (tmp_path / "full" / "scalars.csv").read_text()
+
+
+def scalars_of(csv_text, tags):
+    """The rows of a scalars.csv whose tag is in `tags`, in the order of `tags` (maze_report's order)."""
+    rows = [line for line in csv_text.splitlines()[1:] if line.split(",")[0] in tags]
+    return "\n".join(["tag,step,value", *sorted(rows, key=lambda r: tags.index(r.split(",")[0]))]) + "\n"
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_urlb_pretraining_resumes_bit_for_bit(script, tmp_path, monkeypatch):
-    kw = {"env_id": "walker", "num_train_frames": 2000, "eval_every_frames": 1000, "num_eval_episodes": 1,
+    """Killed after the checkpoint at 2000 and the log of step 2198 (update 1000), resumed: the same eval.csv,
+    scalars.csv and snapshots as the uninterrupted run; scalars.csv holds what the TensorBoard events hold."""
+    kw = {"env_id": "walker", "num_train_frames": 2400, "eval_every_frames": 1000, "num_eval_episodes": 1,
           "buffer_size": 5000, "snapshot_frames": (1000,)}
     full = run(script, tmp_path / "full", **kw)
-    undo = crash_after(monkeypatch, urlb_env.URLBEnv, 2500)  # after the checkpoint and evaluation at 1000
+    undo = crash_after(monkeypatch, urlb_env.URLBEnv, 4300)  # 2300 training steps and the evaluations at 1000, 2000
     with pytest.raises(KeyboardInterrupt):
         run(script, tmp_path / "split", checkpoint_every=1000, **kw)
     undo()
+    assert torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)["step"] == 2000
     split = run(script, tmp_path / "split", checkpoint_every=1000, resume=True, **kw)
     # done.json: the evaluations (an episode of 1000 steps each) take some, not all, of the run's seconds
     for res in (full, split):
         assert 0 < res["eval_time_s"] < res["time_s"]
-    assert (tmp_path / "split" / "eval.csv").read_text() == (tmp_path / "full" / "eval.csv").read_text()
-    for frame in (1000, 2000):
+    for f in ("eval.csv", "scalars.csv"):
+        assert (tmp_path / "split" / f).read_text() == (tmp_path / "full" / f).read_text(), f
+    for frame in (1000, 2400):
         assert_same_weights(*(snapshot_weights(tmp_path / d / f"snapshot_{frame}.pt") for d in ("full", "split")))
+    # scalars.csv: what the events hold (the resumed run's events have the steps logged twice), every tag logged
+    tags = list(maze_report.SCALARS)
+    for d in ("full", "split"):
+        text = (tmp_path / d / "scalars.csv").read_text()
+        assert scalars_of(text, tags) == maze_report.training_scalars(tmp_path / d)
+        logged = {line.split(",")[0] for line in text.splitlines()[1:]}
+        assert {"losses/critic_loss", "losses/actor_loss", "charts/batch_reward", "charts/episodic_return"} <= logged
+        assert "charts/SPS" not in logged and not any(t.startswith("eval/") for t in logged)
+    assert "losses/critic_loss,2198," in (tmp_path / "full" / "scalars.csv").read_text()
 
 
 @pytest.mark.slow
