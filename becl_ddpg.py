@@ -920,6 +920,7 @@ class RunLog:
 
     def __init__(self, args: Args, run_dir: Path, device: torch.device, resumed_at: int | None):
         config = write_config(args, run_dir, device, resumed_at)
+        self.track = args.track
         if args.track:
             import wandb
 
@@ -971,6 +972,10 @@ class RunLog:
     def close(self) -> None:
         self.write_scalars()
         self.writer.close()
+        if self.track:  # ends the W&B run with this one (a process may run several: tests, bench.py, sweep's debug)
+            import wandb
+
+            wandb.finish()
 
 
 def write_config(args: Args, run_dir: Path, device: torch.device, resumed_at: int | None) -> dict:

@@ -1,6 +1,7 @@
 """End-to-end tests of the algorithm scripts on tiny budgets: pretraining on the maze and on walker,
 finetuning from the snapshot, every error path, resume equality, NaN handling, and learning."""
 
+import csv
 import dataclasses
 import json
 import math
@@ -111,6 +112,60 @@ def test_a_run_on_cuda_trains_and_writes_finite_weights(tmp_path):
     run("husd_ddpg", tmp_path, num_train_frames=600, num_eval_trajectories=2, cuda=True)
     snap = torch.load(tmp_path / "snapshot_600.pt", weights_only=False)
     assert all(torch.isfinite(v).all() for part in ("actor", "critic", "cic") for v in snap[part].values())
+
+
+def wandb_history(run_file):
+    """{(tag, step): value} of the history records of an offline W&B run file (a LevelDB-style log of 32 KiB
+    blocks, 7-byte record headers, holding wandb_internal_pb2.Record messages), read without W&B's servers."""
+    import struct
+
+    from wandb.proto import wandb_internal_pb2
+
+    raw = run_file.read_bytes()
+    assert raw[:4] == b":W&B", raw[:7]
+    pos, parts, records = 7, b"", []
+    while pos + 7 <= len(raw):
+        left = 32768 - pos % 32768
+        _, length, kind = struct.unpack("<IHB", raw[pos:pos + 7]) if left >= 7 else (0, 0, 0)
+        if left < 7 or (length, kind) == (0, 0):  # the rest of a block is padding
+            pos += left
+            continue
+        data, pos = raw[pos + 7:pos + 7 + length], pos + 7 + length
+        parts = data if kind in (1, 2) else parts + data  # 1 full, 2 first, 3 middle, 4 last
+        if kind in (1, 4):
+            records.append(parts)
+    out = {}
+    for data in records:
+        rec = wandb_internal_pb2.Record()
+        rec.ParseFromString(data)
+        if rec.WhichOneof("record_type") == "history":
+            items = {it.key or "/".join(it.nested_key): json.loads(it.value_json) for it in rec.history.item}
+            out.update({(k, items["global_step"]): v for k, v in items.items() if "/" in k})
+    return out
+
+
+@pytest.mark.slow
+def test_track_writes_an_offline_wandb_run_with_the_logged_metrics(tmp_path, monkeypatch):
+    """--track: a run in W&B's offline mode writes its W&B run, holding every scalar the run logged (scalars.csv)
+    at the same step and value, and ends it when the run ends."""
+    import wandb
+
+    for var, value in {"WANDB_MODE": "offline", "WANDB_SILENT": "true", "WANDB_CONFIG_DIR": tmp_path / "cfg",
+                       "WANDB_CACHE_DIR": tmp_path / "cache", "WANDB_DATA_DIR": tmp_path / "data"}.items():
+        monkeypatch.setenv(var, str(value))
+    d = tmp_path / "run"
+    run("cic_ddpg", d, env_id="square_a", num_train_frames=2200, num_eval_trajectories=2, track=True)
+    assert wandb.run is None  # finished with the run
+    (run_file,) = d.glob("wandb/offline-run-*/run-square_a__cic_ddpg__1__pretrain.wandb")
+    history = wandb_history(run_file)
+    with (d / "scalars.csv").open() as f:
+        logged = {(r["tag"], int(r["step"])): float(r["value"]) for r in csv.DictReader(f)}
+    assert {tag for tag, _ in logged} >= {"charts/episodic_return", "losses/critic_loss", "losses/cpc_loss",
+                                          "charts/r_entropy"}  # episodes and one log of the updates' means
+    missing = sorted(set(logged) - set(history))
+    assert not missing, missing
+    off = {k: (v, history[k]) for k, v in logged.items() if not math.isclose(v, history[k], rel_tol=1e-5, abs_tol=1e-6)}
+    assert not off, off
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
