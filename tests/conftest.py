@@ -82,13 +82,49 @@ def assert_same_weights(a, b):
         assert not differ, f"{part}: {differ} differ"
 
 
+# The tiny walker pretraining every script runs once per session: evaluations at 1000 and 1400 (the end), a
+# snapshot at 1000 (what the finetuning tests load) and the final one at 1400. Its losses are logged every
+# WALKER_LOG_EVERY updates instead of the scripts' LOG_EVERY (1000), so that the resume test's kill after the
+# checkpoint at 1000 falls after a log (update 500, step 1198) whose sums the checkpoint carried half-way.
+WALKER_PRETRAINING = {"env_id": "walker", "num_train_frames": 1400, "eval_every_frames": 1000, "num_eval_episodes": 1,
+                      "buffer_size": 5000, "snapshot_frames": (1000,)}
+WALKER_LOG_EVERY = 250
+
+
+class WalkerPretraining(dict):
+    """script -> (run folder, done.json) of its WALKER_PRETRAINING run, made the first time it is asked for."""
+
+    def __init__(self, tmp_path_factory):
+        super().__init__()
+        self.tmp_path_factory = tmp_path_factory
+
+    def __missing__(self, script):
+        d = self.tmp_path_factory.mktemp(f"{script}_walker")
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(load(script), "LOG_EVERY", WALKER_LOG_EVERY)
+            self[script] = d, run(script, d, **WALKER_PRETRAINING)
+        return self[script]
+
+
 @pytest.fixture(scope="session")
-def walker_snapshots(tmp_path_factory):
-    """A tiny walker pretraining run per script (shared by the finetuning, loading and error tests)."""
-    out = {}
-    for script in SCRIPTS:
-        d = tmp_path_factory.mktemp(f"{script}_walker")
-        run(script, d, env_id="walker", num_train_frames=1000, eval_every_frames=1000, num_eval_episodes=1,
-            buffer_size=5000)
-        out[script] = d / "snapshot_1000.pt"
-    return out
+def walker_pretraining_runs(tmp_path_factory):
+    return WalkerPretraining(tmp_path_factory)
+
+
+@pytest.fixture
+def walker_pretraining(request, walker_pretraining_runs):
+    """script -> (run folder, done.json) of the tiny walker pretraining of each script, one per session (shared by
+    the pretraining resume test, which must not write into it, and walker_snapshots). The runs a test needs (its
+    `script` parameter's, or all) are made before the test starts, so that they never see what it patches."""
+    params = getattr(request.node, "callspec", None)
+    script = params.params.get("script") if params else None
+    for s in [script] if script in SCRIPTS else SCRIPTS:
+        walker_pretraining_runs[s]
+    return walker_pretraining_runs
+
+
+@pytest.fixture
+def walker_snapshots(walker_pretraining):
+    """script -> the snapshot at frame 1000 of its tiny walker pretraining (shared by the finetuning, loading and
+    error tests)."""
+    return {s: d / "snapshot_1000.pt" for s, (d, _) in walker_pretraining.items()}

@@ -10,7 +10,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import SCRIPTS, assert_same_weights, crash_after, load, run, snapshot_weights, sweep_flags
+from conftest import (
+    SCRIPTS,
+    WALKER_LOG_EVERY,
+    WALKER_PRETRAINING,
+    assert_same_weights,
+    crash_after,
+    load,
+    run,
+    snapshot_weights,
+    sweep_flags,
+)
 
 import maze_report
 import urlb_env
@@ -103,19 +113,22 @@ def test_no_sweep_acts_randomly_for_the_seed_frames(script, walker_snapshots, tm
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_loading_a_snapshot_keeps_actor_and_critic_trunk_and_resets_the_heads(script, walker_snapshots, tmp_path,
                                                                               monkeypatch):
+    """The networks as the first update finds them (the run stops there: nothing after it is looked at)."""
     mod = load(script)
     seen = {}
-    real = mod.Agent.update
+
+    class FirstUpdate(Exception):
+        pass
 
     def update(self, *a, **k):
-        if not seen:
-            seen.update({n: copy.deepcopy(getattr(self, n).state_dict()) for n in ("actor", "critic", "critic_target")})
-        return real(self, *a, **k)
+        seen.update({n: copy.deepcopy(getattr(self, n).state_dict()) for n in ("actor", "critic", "critic_target")})
+        raise FirstUpdate
 
     monkeypatch.setattr(mod.Agent, "update", update)
     snap = torch.load(walker_snapshots[script], weights_only=False)
-    run(script, tmp_path, snapshot_path=str(walker_snapshots[script]), num_train_frames=400, eval_every_frames=10**6,
-        **sweep_flags(script, 2, 50), **FT)
+    with pytest.raises(FirstUpdate):
+        run(script, tmp_path, snapshot_path=str(walker_snapshots[script]), num_train_frames=400,
+            eval_every_frames=10**6, **sweep_flags(script, 2, 50), **FT)
     assert all(torch.equal(seen["actor"][k], v) for k, v in snap["actor"].items())
     for k, v in snap["critic"].items():
         if k.startswith("trunk."):
@@ -180,26 +193,27 @@ def final_weights(monkeypatch, mod):
 @pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_urlb_finetuning_resumes_bit_for_bit(script, walker_snapshots, tmp_path, monkeypatch):
-    """Killed mid-sweep (checkpoint at 1000, sweep until 1600) and killed after the sweep (checkpoint at 2000,
-    after the evaluation of that frame, before the log of step 2198): both resume to the uninterrupted run's
-    eval.csv, scalars.csv and final weights."""
-    kw = {**FT, "snapshot_path": str(walker_snapshots[script]), "num_train_frames": 3000, "eval_every_frames": 1000,
+    """Killed twice, resumed twice: mid-sweep (checkpoint at 1000, sweep until 1600), then, in the resumed process,
+    after the sweep (checkpoint at 2000, after the evaluation of that frame, before the log of step 2198); the
+    second resume ends with the uninterrupted run's eval.csv, scalars.csv and final weights."""
+    kw = {**FT, "snapshot_path": str(walker_snapshots[script]), "num_train_frames": 2400, "eval_every_frames": 1000,
           **sweep_flags(script, 4, 100 if script == "becl_ddpg" else 400)}
     mod = load(script)
     weights_now = final_weights(monkeypatch, mod)
     run(script, tmp_path / "full", checkpoint_every=1000, **kw)
     full = weights_now()
-    # step calls: 1000 training + 1000 per evaluation (one episode at 1000, 2000, ...)
-    for name, calls, ckpt_step in (("mid_sweep", 2300, 1000), ("after_sweep", 4500, 2000)):
+    # step calls: training steps + 1000 per evaluation (one episode at 1000, 2000); from 0, killed at step 1300;
+    # from the checkpoint at 1000, killed at step 2300
+    for calls, ckpt_step in ((2300, 1000), (2300, 2000)):
         undo = crash_after(monkeypatch, urlb_env.URLBEnv, calls)
         with pytest.raises(KeyboardInterrupt):
-            run(script, tmp_path / name, checkpoint_every=1000, **kw)
+            run(script, tmp_path / "split", checkpoint_every=1000, resume=ckpt_step > 1000, **kw)
         undo()
-        assert torch.load(tmp_path / name / "checkpoint.pt", weights_only=False)["step"] == ckpt_step
-        run(script, tmp_path / name, checkpoint_every=1000, resume=True, **kw)
-        for f in ("eval.csv", "scalars.csv"):
-            assert (tmp_path / name / f).read_text() == (tmp_path / "full" / f).read_text(), (name, f)
-        assert_same_weights(full, weights_now())
+        assert torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)["step"] == ckpt_step
+    run(script, tmp_path / "split", checkpoint_every=1000, resume=True, **kw)
+    for f in ("eval.csv", "scalars.csv"):
+        assert (tmp_path / "split" / f).read_text() == (tmp_path / "full" / f).read_text(), f
+    assert_same_weights(full, weights_now())
     assert "losses/critic_loss,2198," in (tmp_path / "full" / "scalars.csv").read_text()
 
 
@@ -211,34 +225,35 @@ def scalars_of(csv_text, tags):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
-def test_urlb_pretraining_resumes_bit_for_bit(script, tmp_path, monkeypatch):
-    """Killed after the checkpoint at 2000 and the log of step 2198 (update 1000), resumed: the same eval.csv,
-    scalars.csv and snapshots as the uninterrupted run; scalars.csv holds what the TensorBoard events hold."""
-    kw = {"env_id": "walker", "num_train_frames": 2400, "eval_every_frames": 1000, "num_eval_episodes": 1,
-          "buffer_size": 5000, "snapshot_frames": (1000,)}
-    full = run(script, tmp_path / "full", **kw)
-    undo = crash_after(monkeypatch, urlb_env.URLBEnv, 4300)  # 2300 training steps and the evaluations at 1000, 2000
+def test_urlb_pretraining_resumes_bit_for_bit(script, walker_pretraining, tmp_path, monkeypatch):
+    """Killed after the checkpoint at 1000 and the log of step 1198 (update 500; losses logged every
+    WALKER_LOG_EVERY = 250 updates, so the checkpoint carried the sums of updates 251-401), resumed: the same
+    eval.csv, scalars.csv and snapshots as the uninterrupted run (the session's walker_pretraining); scalars.csv
+    holds what the TensorBoard events hold."""
+    full_dir, full = walker_pretraining[script]
+    monkeypatch.setattr(load(script), "LOG_EVERY", WALKER_LOG_EVERY)
+    undo = crash_after(monkeypatch, urlb_env.URLBEnv, 2300)  # 1300 training steps and the evaluation at 1000
     with pytest.raises(KeyboardInterrupt):
-        run(script, tmp_path / "split", checkpoint_every=1000, **kw)
+        run(script, tmp_path / "split", checkpoint_every=1000, **WALKER_PRETRAINING)
     undo()
-    assert torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)["step"] == 2000
-    split = run(script, tmp_path / "split", checkpoint_every=1000, resume=True, **kw)
+    assert torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)["step"] == 1000
+    split = run(script, tmp_path / "split", checkpoint_every=1000, resume=True, **WALKER_PRETRAINING)
     # done.json: the evaluations (an episode of 1000 steps each) take some, not all, of the run's seconds
     for res in (full, split):
         assert 0 < res["eval_time_s"] < res["time_s"]
     for f in ("eval.csv", "scalars.csv"):
-        assert (tmp_path / "split" / f).read_text() == (tmp_path / "full" / f).read_text(), f
-    for frame in (1000, 2400):
-        assert_same_weights(*(snapshot_weights(tmp_path / d / f"snapshot_{frame}.pt") for d in ("full", "split")))
+        assert (tmp_path / "split" / f).read_text() == (full_dir / f).read_text(), f
+    for frame in (1000, 1400):
+        assert_same_weights(*(snapshot_weights(d / f"snapshot_{frame}.pt") for d in (full_dir, tmp_path / "split")))
     # scalars.csv: what the events hold (the resumed run's events have the steps logged twice), every tag logged
     tags = list(maze_report.SCALARS)
-    for d in ("full", "split"):
-        text = (tmp_path / d / "scalars.csv").read_text()
-        assert scalars_of(text, tags) == maze_report.training_scalars(tmp_path / d)
+    for d in (full_dir, tmp_path / "split"):
+        text = (d / "scalars.csv").read_text()
+        assert scalars_of(text, tags) == maze_report.training_scalars(d)
         logged = {line.split(",")[0] for line in text.splitlines()[1:]}
         assert {"losses/critic_loss", "losses/actor_loss", "charts/batch_reward", "charts/episodic_return"} <= logged
         assert "charts/SPS" not in logged and not any(t.startswith("eval/") for t in logged)
-    assert "losses/critic_loss,2198," in (tmp_path / "full" / "scalars.csv").read_text()
+    assert "losses/critic_loss,1198," in (full_dir / "scalars.csv").read_text()
 
 
 @pytest.mark.slow
