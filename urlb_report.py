@@ -48,6 +48,7 @@ import numpy as np
 import tyro
 
 import urlb_env
+import urlb_mmd
 import verdicts
 
 # The paper's Table 4 (mean +- standard error of the final return over 12 seeds; 2M pretraining frames,
@@ -83,7 +84,11 @@ DISPLAY_NAMES = {"husd_ddpg": "HUSD", "cic_ddpg": "CIC", "apt_ddpg": "APT", "bec
                  "ddpg": "DDPG, no pretraining"}
 """exp_name -> the name in tables and figures (in this order where methods are listed by name)"""
 FOCUS, CONTROL = "husd_ddpg", "ddpg"
-"""the comparisons: FOCUS against every other method, every other method against CONTROL"""
+"""the comparisons: every HUSD setting (an exp_name starting with FOCUS) against every other method, every other
+method against CONTROL"""
+HUSD_LAMBDAS: dict[str, float] = {}
+"""method -> the mmd_lambda of its runs, for the HUSD settings of the report being made (set by `main` from the
+runs' config.json, so that display() names each setting by its lambda: "HUSD (λ=1000)")"""
 LAST_EVALUATIONS = 3
 """the robustness check scores a run by the mean of its last this many evaluations"""
 
@@ -121,6 +126,8 @@ class RunResult:
     path: Path
     curve: dict[int, float]
     """evaluation return by frame"""
+    mmd_lambda: float | None = None
+    """a HUSD run's lambda (config.json), None for the other methods"""
 
 
 def read_run(run_dir: Path, label: str = "") -> RunResult | str:
@@ -158,11 +165,13 @@ def read_run(run_dir: Path, label: str = "") -> RunResult | str:
         raise ValueError(f"{eval_path}: the final return is {final_return}")
     method = f"{cfg['exp_name']} ({label})" if label else cfg["exp_name"]
     curve = {int(r["frame"]): float(r["episode_reward"]) for r in rows}
-    return RunResult(method, task, int(cfg["seed"]), int(cfg["num_train_frames"]), final_return, run_dir, curve)
+    lam = float(cfg["mmd_lambda"]) if is_husd(method) and "mmd_lambda" in cfg else None
+    return RunResult(method, task, int(cfg["seed"]), int(cfg["num_train_frames"]), final_return, run_dir, curve, lam)
 
 
 def collect(root: Path, label: str = "") -> tuple[list[RunResult], list[str]]:
-    """Every finished finetuning run under root, and a note for each unfinished one."""
+    """Every finished finetuning run under root, and a note for each unfinished one; the lambdas of its HUSD
+    settings go into HUSD_LAMBDAS (so that display() names them)."""
     if not root.is_dir():
         raise FileNotFoundError(f"--runs {root} is not a folder")
     results, unfinished = [], []
@@ -175,6 +184,7 @@ def collect(root: Path, label: str = "") -> tuple[list[RunResult], list[str]]:
             continue
         r = read_run(cfg_path.parent, label)
         (unfinished if isinstance(r, str) else results).append(r)
+    HUSD_LAMBDAS.update(husd_lambdas(results))
     return results, unfinished
 
 
@@ -243,33 +253,70 @@ def score_matrices(results: list[RunResult], kept: dict[str, list[int]], tasks: 
     return {m: np.array([[score(by[(m, t, s)]) for t in tasks] for s in seeds]) / expert for m, seeds in kept.items()}
 
 
+def is_husd(method: str) -> bool:
+    """A HUSD setting: an exp_name starting with FOCUS (husd_ddpg, husd_ddpg_lam1000, ...)."""
+    return method.partition(" (")[0].startswith(FOCUS)
+
+
+def paper_key(method: str) -> str:
+    """The method's row in the paper's tables: every HUSD setting is the paper's HUSD."""
+    return FOCUS if is_husd(method) else method
+
+
+def paper_name(method: str) -> str:
+    """The name of the method's row in the paper ("HUSD" for every HUSD setting)."""
+    return DISPLAY_NAMES.get(paper_key(method.partition(" (")[0]), method)
+
+
+def husd_lambdas(results: list[RunResult]) -> dict[str, float]:
+    """{HUSD method: its lambda}; a method whose runs were trained at different lambdas is an error."""
+    seen: dict[str, set[float]] = {}
+    for r in results:
+        if r.mmd_lambda is not None:
+            seen.setdefault(r.method, set()).add(r.mmd_lambda)
+    mixed = {m: sorted(v) for m, v in seen.items() if len(v) > 1}
+    if mixed:
+        raise ValueError(f"runs of one exp_name at different --mmd-lambda: {mixed}; give each setting its own "
+                         "exp_name (sweep.py --exp-name-suffix _lam<value>)")
+    return {m: next(iter(v)) for m, v in seen.items()}
+
+
 def display(method: str) -> str:
-    """A method's name in tables and figures: DISPLAY_NAMES of its exp_name, its --labels label kept."""
+    """A method's name in tables and figures: DISPLAY_NAMES of its exp_name, a HUSD setting named by its lambda
+    (HUSD_LAMBDAS), its --labels label kept."""
     name, sep, label = method.partition(" (")
-    return DISPLAY_NAMES.get(name, name) + (f" ({label}" if sep else "")
+    if method in HUSD_LAMBDAS:
+        shown = f"HUSD (λ={HUSD_LAMBDAS[method]:g})"
+    else:
+        shown = DISPLAY_NAMES.get(name, name)
+    return shown + (f" ({label}" if sep else "")
 
 
 def by_name(methods) -> list[str]:
-    """Methods in DISPLAY_NAMES order (others after them, alphabetically), a label's methods together."""
+    """Methods in DISPLAY_NAMES order (others after them, alphabetically; the HUSD settings first, husd_ddpg
+    before the suffixed ones), a label's methods together."""
     known = list(DISPLAY_NAMES)
 
     def key(m: str):
         name, _, label = m.partition(" (")
-        return (label, known.index(name) if name in known else len(known), name)
+        rank = 0 if is_husd(m) else known.index(name) if name in known else len(known)
+        return (label, rank, name != FOCUS, name)
 
     return sorted(methods, key=key)
 
 
 def comparison_pairs(methods, labels: tuple[str, ...] = ()) -> list[tuple[str, str]]:
-    """The pairs the report compares: FOCUS against every other method, then every other method against
-    CONTROL; with labels, each method of the first labelled folder against the same method of each other."""
+    """The pairs the report compares: each HUSD setting against every other method (a later setting against an
+    earlier one, in by_name order), then every other method against CONTROL; with labels, each method of the
+    first labelled folder against the same method of each other."""
     methods = by_name(methods)
     if labels:
         first = [m for m in methods if m.endswith(f" ({labels[0]})")]
         return [(m, other) for m in first for lab in labels[1:]
                 if (other := m.removesuffix(f" ({labels[0]})") + f" ({lab})") in methods]
-    pairs = [(FOCUS, m) for m in methods if FOCUS in methods and m != FOCUS]
-    return pairs + [(m, CONTROL) for m in methods if CONTROL in methods and m not in (FOCUS, CONTROL)]
+    focus = [m for m in methods if is_husd(m)]
+    pairs = [(f, m) for i, f in enumerate(focus) for m in methods if m != f and m not in focus[i + 1:]]
+    return pairs + [(m, CONTROL) for m in methods if CONTROL in methods and m != CONTROL and m not in focus]
 
 
 def comparisons(finals: dict[str, np.ndarray], lasts: dict[str, np.ndarray], pairs: list[tuple[str, str]],
@@ -290,26 +337,34 @@ def comparisons(finals: dict[str, np.ndarray], lasts: dict[str, np.ndarray], pai
 
 def paper_order(finals: dict[str, np.ndarray], tasks: list[str], expert_table: str) -> dict[str, dict]:
     """Per task of the paper's Table 4, the methods here and there (mean final score / the same expert score),
-    highest first, over the methods both have; the pairs of them in the same order; and FOCUS against each
-    other method in both ({"ours": [difference, se], "paper": [difference, se] or None, "order"})."""
+    highest first, over the methods both have (of several HUSD settings, the first in by_name order); the pairs
+    of them in the same order; and each HUSD setting against each other method in both ({"a", "b", "ours":
+    [difference, se], "paper": [difference, se] or None, "order"})."""
     out = {}
+    methods = by_name(finals)
+    ordered = [m for i, m in enumerate(methods) if paper_key(m) not in map(paper_key, methods[:i])]
     for i, t in enumerate(tasks):
         expert = urlb_env.expert_score(t, expert_table)
-        paper = {m: (PAPER_TABLE4[m][t][0] / expert, PAPER_TABLE4[m][t][1] / expert) for m in finals
-                 if PAPER_TABLE4.get(m, {}).get(t) is not None}
+
+        def paper_of(m: str, t=t, expert=expert):
+            v = PAPER_TABLE4.get(paper_key(m), {}).get(t)
+            return None if v is None else (v[0] / expert, v[1] / expert)
+
+        paper = {m: paper_of(m) for m in ordered if paper_of(m) is not None}
         ours = {m: float(finals[m][:, i].mean()) for m in paper}
         both = sorted(paper)
         same = sum((ours[x] - ours[y]) * (paper[x][0] - paper[y][0]) > 0 for j, x in enumerate(both)
                    for y in both[j + 1:])
         focus = []
-        for m in by_name(finals):
-            if m == FOCUS or FOCUS not in finals:
-                continue
-            d = verdicts.mean_difference(finals[FOCUS][:, i], finals[m][:, i])
-            p = ([paper[FOCUS][0] - paper[m][0], math.hypot(paper[FOCUS][1], paper[m][1])]
-                 if FOCUS in paper and m in paper else None)
-            order = "?" if p is None else "same" if d[0] * p[0] > 0 else "reversed" if d[0] * p[0] < 0 else "tied"
-            focus.append({"b": m, "ours": list(d), "paper": p, "order": order})
+        for f in (m for m in methods if is_husd(m)):
+            for m in methods:
+                if m == f or is_husd(m):
+                    continue
+                d = verdicts.mean_difference(finals[f][:, i], finals[m][:, i])
+                pf, pm = paper_of(f), paper_of(m)
+                p = [pf[0] - pm[0], math.hypot(pf[1], pm[1])] if pf is not None and pm is not None else None
+                order = "?" if p is None else "same" if d[0] * p[0] > 0 else "reversed" if d[0] * p[0] < 0 else "tied"
+                focus.append({"a": f, "b": m, "ours": list(d), "paper": p, "order": order})
         out[t] = {"ours": sorted(ours.items(), key=lambda kv: -kv[1]),
                   "paper": sorted(((m, v[0]) for m, v in paper.items()), key=lambda kv: -kv[1]),
                   "pairs_same_order": [int(same), len(both) * (len(both) - 1) // 2], "focus": focus}
@@ -345,7 +400,7 @@ def aggregates(matrices: dict[str, np.ndarray], reps: int, seed: int) -> dict[st
 
 def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str]) -> list[str]:
     head = "| method | " + " | ".join(tasks) + " |"
-    lines = [head, "|" + "---|" * (len(tasks) + 1)]
+    lines, done = [head, "|" + "---|" * (len(tasks) + 1)], []
     for m in by_name(kept):
         cells = []
         for t in tasks:
@@ -353,10 +408,11 @@ def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: 
             se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else float("nan")
             cells.append(f"{v.mean():.0f} ± {se:.0f}" if len(v) > 1 else f"{v.mean():.0f}")
         lines.append(f"| {display(m)} | " + " | ".join(cells) + " |")
-        ref = PAPER_TABLE4.get(m)
-        if ref:
+        ref = PAPER_TABLE4.get(paper_key(m))
+        if ref and not any(paper_key(x) == paper_key(m) for x in done):  # the paper's row once per method
             cells = ["?" if ref[t] is None else f"{ref[t][0]:.0f} ± {ref[t][1]:.0f}" for t in tasks]
-            lines.append(f"| {display(m)} (paper) | " + " | ".join(cells) + " |")
+            lines.append(f"| {paper_name(m)} (paper) | " + " | ".join(cells) + " |")
+        done.append(m)
     return lines
 
 
@@ -366,7 +422,7 @@ def aggregates_section(aggs: dict, kept: dict[str, list[int]]) -> list[str]:
              "|---|---|---|---|---|---|---|---|"]
     for m in by_iqm(aggs):
         cells = " | ".join(f"{aggs[m][k][0]:.3f} [{aggs[m][k][1]:.3f}, {aggs[m][k][2]:.3f}]" for k in METRICS)
-        ref = PAPER_AGGREGATES.get(m, {})
+        ref = PAPER_AGGREGATES.get(paper_key(m), {})
         lines.append(f"| {display(m)} | {len(kept[m])} | {cells} | {ref.get('IQM', '-')} | {ref.get('OG', '-')} |")
     return [*lines, ""]
 
@@ -413,14 +469,15 @@ def paper_section(paper: dict[str, dict]) -> list[str]:
              "the pairs of these methods, how many the two order alike.", "",
              "| task | here | the paper | pairs in the same order |", "|---|---|---|---|"]
     for t, v in rows.items():
-        ours, theirs = (", ".join(f"{display(m)} {x:.3f}" for m, x in v[k]) for k in ("ours", "paper"))
+        ours = ", ".join(f"{display(m)} {x:.3f}" for m, x in v["ours"])
+        theirs = ", ".join(f"{paper_name(m)} {x:.3f}" for m, x in v["paper"])
         lines.append(f"| {t} | {ours} | {theirs} | {v['pairs_same_order'][0]} of {v['pairs_same_order'][1]} |")
     focus = [(t, f) for t, v in rows.items() for f in v["focus"] if f["paper"] is not None]
     if focus:
-        lines += ["", f"{display(FOCUS)} against each method, difference of the normalised means ± its standard "
-                  "error, here and in the paper:", "",
+        lines += ["", "HUSD against each method, difference of the normalised means ± its standard error, here and in "
+                  "the paper (every HUSD setting here against the paper's HUSD):", "",
                   "| task | comparison | here | the paper | order |", "|---|---|---|---|---|"]
-        lines += [f"| {t} | {display(FOCUS)} vs {display(f['b'])} | {f['ours'][0]:+.3f} ± {f['ours'][1]:.3f} | "
+        lines += [f"| {t} | {display(f['a'])} vs {display(f['b'])} | {f['ours'][0]:+.3f} ± {f['ours'][1]:.3f} | "
                   f"{f['paper'][0]:+.3f} ± {f['paper'][1]:.3f} | {f['order']} |" for t, f in focus]
     return [*lines, ""]
 
@@ -461,7 +518,7 @@ def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> Non
     methods = by_iqm(aggs)[::-1]  # bottom to top: the highest IQM on top
     colours = {m: f"C{i}" for i, m in enumerate(by_name(aggs))}
     width = 3.2 * len(METRICS)
-    marked = [m for m in methods if m in PAPER_AGGREGATES]
+    marked = [m for m in methods if paper_key(m) in PAPER_AGGREGATES]
     caption = ("Methods from the highest IQM (top) down. Tick: the aggregate over runs (normalised by the expert "
                "score); bar: its 95% stratified-bootstrap interval." + (
                    " Open diamond: the paper's value (Fig. 1: 12 tasks, 2M pretraining frames, 12 seeds)."
@@ -474,8 +531,8 @@ def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> Non
             p, lo, hi = aggs[m][name]
             ax.barh(i, hi - lo, left=lo, height=0.6, alpha=0.6, color=colours[m])
             ax.plot([p, p], [i - 0.3, i + 0.3], color="black")
-            if name in PAPER_AGGREGATES.get(m, {}):
-                ax.plot(PAPER_AGGREGATES[m][name], i, "D", ms=6, mfc="none", mec="black")
+            if name in PAPER_AGGREGATES.get(paper_key(m), {}):
+                ax.plot(PAPER_AGGREGATES[paper_key(m)][name], i, "D", ms=6, mfc="none", mec="black")
         ax.set_yticks(range(len(methods)), [display(m) for m in methods] if name == METRICS[0] else [""] * len(methods))
         ax.set_ylim(-0.6, len(methods) - 0.4)
         ax.set_title(METRIC_TITLES[name], fontsize=10)
@@ -628,35 +685,166 @@ def main(a: Args) -> dict:
     if bad:
         raise ValueError(f"unknown task(s) {bad}; allowed: {', '.join(urlb_env.TASKS)}")
     results, unfinished = [], []
+    HUSD_LAMBDAS.clear()
     for root, label in zip(roots(a), a.labels or [""] * len(roots(a)), strict=True):
         r, u = collect(Path(root), label)
         results += r
         unfinished += u
     if a.tasks:
         results = [r for r in results if r.task in a.tasks]
+    domains = [d for d in urlb_env.DOMAINS if any(urlb_env.domain_of(r.task) == d for r in results)]
+    out = Path(a.out)
+    shares, unlogged = mmd_share(results, a)
+    if shares:
+        urlb_mmd.report(shares, out, urlb_mmd.maze_ratio(urlb_mmd.ROOT / urlb_mmd.MAZE_REFERENCE), pilot=False,
+                        command=command(a))
+    mmd = mmd_outcome(shares, results, a.expert_table)
+    if len(domains) < 2:
+        return write_report(results, unfinished, a, out, mmd=(mmd, unlogged))
+    # several domains: one full report per domain in OUT/<domain>/, and the one over all tasks in OUT
+    per_domain = {}
+    for d in domains:
+        runs = [r for r in results if urlb_env.domain_of(r.task) == d]
+        per_domain[d] = write_report(runs, [u for u in unfinished if f"/{d}_" in u or f"/{d}/" in u], a, out / d,
+                                     scope=d)
+    try:
+        aggs = write_report(results, unfinished, a, out, scope="all", domains=per_domain, mmd=(mmd, unlogged))
+    except ValueError as e:
+        if not a.allow_missing or "on every task" not in str(e):
+            raise
+        aggs = {}
+        write_domains_only(out, a, domains, str(e))
+    return aggs
+
+
+MMD_MIN_RUNS = 4
+"""fewer HUSD pretraining runs with a logged share than this: the relation to finetuning is not computed"""
+
+
+def mmd_share(results: list[RunResult], a: Args) -> tuple[list[urlb_mmd.Share], list[str]]:
+    """The MMD share (urlb_mmd) of every HUSD pretraining run under --runs whose domain the report covers, and
+    the HUSD pretraining runs that logged no scalars.csv (their share is unknown)."""
+    domains = {urlb_env.domain_of(r.task) for r in results}
+    shares, unlogged = [], []
+    for root in map(Path, roots(a)):
+        for cfg_path in sorted(root.rglob("config.json")):
+            cfg = json.loads(cfg_path.read_text())
+            if cfg.get("mode") != "pretrain" or not is_husd(str(cfg.get("exp_name", ""))) or \
+                    urlb_env.domain_of(str(cfg.get("env_id"))) not in domains:
+                continue
+            s = urlb_mmd.run_share(cfg_path.parent, root)
+            (shares.append(s) if s is not None else unlogged.append(str(cfg_path.parent.relative_to(root))))
+    return shares, unlogged
+
+
+def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_table: str) -> dict:
+    """Per HUSD pretraining run with a logged share: its end-of-training ratio and the mean normalised final
+    score of its finetuning runs (the same exp_name and seed, every task of its domain that the report covers);
+    Spearman's rho between the two with its exact permutation p-value when there are MMD_MIN_RUNS runs or more."""
+    rows = []
+    for s in shares:
+        tasks = sorted({r.task for r in results if urlb_env.domain_of(r.task) == s.env_id})
+        mine = {r.task: r.final_return / urlb_env.expert_score(r.task, expert_table) for r in results
+                if r.method == s.exp_name and r.seed == s.seed and r.task in tasks}
+        score = float(np.mean([mine[t] for t in tasks])) if tasks and set(mine) == set(tasks) else None
+        rows.append({"run": s.run, "exp_name": s.exp_name, "seed": s.seed, "mmd_lambda": s.mmd_lambda,
+                     "ratio": round(s.end["ratio"], 6), "tasks": tasks,
+                     "finetune_score": None if score is None else round(score, 6)})
+    pairs = [(r["ratio"], r["finetune_score"]) for r in rows if r["finetune_score"] is not None]
+    out = {"runs": rows, "n": len(pairs), "min_runs": MMD_MIN_RUNS}
+    if len(pairs) >= MMD_MIN_RUNS:
+        import itertools
+
+        from scipy.stats import rankdata
+        x, y = (rankdata(v) for v in zip(*pairs, strict=True))
+
+        def rho(yy):
+            return float(np.corrcoef(x, yy)[0, 1])
+
+        r0 = rho(y)
+        perms = [rho(np.array(p)) for p in itertools.permutations(y)] if len(y) <= 8 else None
+        p = None if perms is None else float(np.mean([abs(v) >= abs(r0) - 1e-12 for v in perms]))
+        out |= {"spearman_rho": round(r0, 6), "p_value": None if p is None else round(p, 6)}
+    return out
+
+
+def mmd_section(mmd: dict, unlogged: list[str]) -> list[str]:
+    if not mmd["runs"] and not unlogged:
+        return []
+    lines = ["## HUSD's MMD term and the finetuning outcome", "",
+             "Per HUSD pretraining run: the MMD term's share of the reward at the end of pretraining (std(lambda "
+             "r_mmd) / std(r_entropy) over the last 10% of its frames" + ("; curves and spreads in "
+             "[mmd_share.md](mmd_share.md)" if mmd["runs"] else "") + ") and the mean normalised final score of "
+             "its finetuning runs on the report's tasks of its domain.", ""]
+    if mmd["runs"]:
+        lines += ["| run | setting | seed | share | finetuning score |", "|---|---|---|---|---|"]
+        for r in mmd["runs"]:
+            score = "-" if r["finetune_score"] is None else f"{r['finetune_score']:.3f}"
+            lines.append(f"| {r['run']} | HUSD (λ={r['mmd_lambda']:g}) | {r['seed']} | {r['ratio']:.3g} | {score} |")
+        lines.append("")
+    if "spearman_rho" in mmd:
+        p = "not computed (more than 8 runs)" if mmd["p_value"] is None else f"{mmd['p_value']:.3f}"
+        lines += [f"Spearman's rho between the share and the finetuning score over {mmd['n']} runs: "
+                  f"{mmd['spearman_rho']:+.2f} (exact permutation p = {p}).", ""]
+    else:
+        lines += [f"{mmd['n']} run(s) with both a share and every finetuning run: the relation is not computed "
+                  f"(it needs {mmd['min_runs']}).", ""]
+    if unlogged:
+        lines += ["Without a logged share (no scalars.csv): " + ", ".join(unlogged) + ".", ""]
+    return lines
+
+
+def write_domains_only(out: Path, a: Args, domains: list[str], why: str) -> None:
+    """OUT/report.md when no method has finished every task of every domain yet: the reason and the links."""
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("aggregates.json", "comparisons.json", "per_task.md", "curves.md", "aggregates.png", "curves.png",
+                  "per_task.png"):
+        (out / stale).unlink(missing_ok=True)  # an all-task report of fewer runs would be misread as current
+    lines = ["# URLB finetuning: aggregates and comparisons", ""] + ([f"**{a.label}**", ""] if a.label else []) + [
+        f"Generated by `{command(a)}`. No report over all tasks: {why}.", "", "## Per domain", "",
+        *[f"- [{d}]({d}/report.md)" for d in domains], ""]
+    (out / "report.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: Path, scope: str = "",
+                 domains: dict[str, dict] | None = None, mmd: tuple[dict, list[str]] | None = None) -> dict:
+    """The report of these runs into `out` (every output file); `scope` names the domain or "all" when the
+    runs span several domains, `domains` the per-domain aggregates that the all-task report links to, `mmd`
+    the MMD share of the HUSD pretraining runs against their finetuning (mmd_outcome, and the runs without a
+    logged share)."""
     matrices, kept, tasks, notes = build_matrices(results, a.expert_table, a.allow_missing)
     aggs = aggregates(matrices, a.reps, a.seed)
     lasts = score_matrices(results, kept, tasks, a.expert_table, last_mean_score)
     comps = comparisons(matrices, lasts, comparison_pairs(kept, a.labels), tasks, a.reps, a.seed)
     paper = paper_order(matrices, tasks, a.expert_table)
     curves = learning_curves(results, kept, tasks, a.expert_table)
-    out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "aggregates.json").write_text(json.dumps(aggs, indent=2) + "\n")
     (out / "comparisons.json").write_text(json.dumps({
         "rule": verdicts.RULE, "score": "final evaluation return / expert score", "last_evaluations": LAST_EVALUATIONS,
-        "reps": a.reps, "seed": a.seed, "expert_table": a.expert_table, "tasks": tasks,
-        "display_names": {m: display(m) for m in by_name(kept)}, "comparisons": comps, "paper": paper},
+        "reps": a.reps, "seed": a.seed, "expert_table": a.expert_table, **({"scope": scope} if scope else {}),
+        "tasks": tasks, "display_names": {m: display(m) for m in by_name(kept)},
+        **({"husd_lambdas": {m: HUSD_LAMBDAS[m] for m in by_name(kept) if m in HUSD_LAMBDAS}}
+           if any(m in HUSD_LAMBDAS for m in kept) else {}),
+        "comparisons": comps, "paper": paper, **({"mmd_share": mmd[0]} if mmd and mmd[0]["runs"] else {})},
         indent=2) + "\n")
     budget = results[0].frames
-    lines = ["# URLB finetuning: aggregates and comparisons", ""] + ([f"**{a.label}**", ""] if a.label else []) + [
+    where = {"": "", "all": " over all tasks"}.get(scope, f": {scope}")
+    label = " ".join(filter(None, [a.label, f"{scope.capitalize()} only." if scope not in ("", "all") else ""]))
+    lines = [f"# URLB finetuning: aggregates and comparisons{where}", ""] + ([f"**{label}**", ""] if label else []) + [
         f"Generated by `{command(a)}`: {len(results)} finished runs, "
         f"{budget:,} finetuning frames each, final evaluation return / expert score ({a.expert_table} table), "
         f"{len(tasks)} task(s): {', '.join(tasks)}. 95% stratified-bootstrap intervals, {a.reps:,} "
         f"replications. The paper's numbers (2M pretraining, 100k finetuning, 12 seeds, 12 tasks) are beside "
-        "ours; they are comparable only when the budgets and tasks are the same.", "",
-        *aggregates_section(aggs, kept), *comparisons_section(comps, tasks), *paper_section(paper),
-        "## Per task (final return, mean ± standard error over seeds)", "", *per_task_table(results, kept, tasks), ""]
+        "ours; they are comparable only when the budgets and tasks are the same.", ""]
+    if domains:
+        lines += ["## Per domain", "", "Each domain's own report (its aggregates, comparisons and verdicts over its "
+                  "tasks, the paper beside it, per task, curves): " + ", ".join(f"[{d}]({d}/report.md)"
+                                                                                for d in domains) + ".", ""]
+    lines += [*aggregates_section(aggs, kept), *comparisons_section(comps, tasks), *paper_section(paper),
+              *(mmd_section(*mmd) if mmd else []), "## Per task (final return, mean ± standard error over seeds)", "",
+              *per_task_table(results, kept, tasks), ""]
     if notes or unfinished:
         lines += ["## Left out", "", *[f"- {n}" for n in notes], *[f"- {u}" for u in unfinished], ""]
     (out / "report.md").write_text("\n".join(lines))
@@ -665,9 +853,9 @@ def main(a: Args) -> dict:
         "# Learning curves", "", f"Generated by `{command(a)}`: normalised evaluation return (return / expert "
         f"score, {a.expert_table} table) at each evaluation frame, mean ± standard error over seeds.", "",
         *curves_table(curves, tasks)]))
-    plot(aggs, out / "aggregates.png", a.label)
-    plot_curves(curves, tasks, out / "curves.png", a.label, a.expert_table)
-    plot_per_task(results, kept, tasks, out / "per_task.png", a.label, a.expert_table, by_iqm(aggs))
+    plot(aggs, out / "aggregates.png", label)
+    plot_curves(curves, tasks, out / "curves.png", label, a.expert_table)
+    plot_per_task(results, kept, tasks, out / "per_task.png", label, a.expert_table, by_iqm(aggs))
     print("\n".join(lines))
     return aggs
 

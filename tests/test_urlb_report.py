@@ -234,8 +234,8 @@ def test_urlb_paper_order():
     assert cic["b"] == "cic_ddpg" and cic["order"] == "reversed" and cic["ours"][0] == pytest.approx(-0.05)
     assert cic["paper"] == pytest.approx([(964 - 938) / 984, np.hypot(4, 7) / 984])
     assert run["focus"][0]["order"] == "same"
-    assert stand["focus"][1] == {"b": "ddpg", "ours": [pytest.approx(0.41), pytest.approx(0.01)], "paper": None,
-                                 "order": "?"}
+    assert stand["focus"][1] == {"a": "husd_ddpg", "b": "ddpg", "ours": [pytest.approx(0.41), pytest.approx(0.01)],
+                                 "paper": None, "order": "?"}
 
 
 STUDY = Path(__file__).resolve().parents[1] / "results" / "urlb_reduced"

@@ -1,0 +1,164 @@
+"""urlb_report.py over HUSD settings, several domains and the MMD share of the pretraining runs."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import urlb_env
+import urlb_report
+
+REPS = 300
+
+
+def run(root: Path, method: str, task: str, seed: int, score: float, lam=None, frames=1000):
+    """A finished finetuning run scoring `score` x the expert score at its last frame."""
+    d = root / "finetune" / task / method / f"seed{seed}"
+    d.mkdir(parents=True)
+    cfg = {"exp_name": method, "env_id": task, "seed": seed, "mode": "finetune", "num_train_frames": frames}
+    if lam is not None:
+        cfg["mmd_lambda"] = lam
+    (d / "config.json").write_text(json.dumps(cfg))
+    ret = score * urlb_env.expert_score(task, "husd")
+    (d / "eval.csv").write_text(f"frame,episode_reward,normalized_score\n{frames // 2},1.0,0.0\n{frames},{ret},0.0\n")
+
+
+def pretrain_run(root: Path, method: str, domain: str, seed: int, lam: float, ent_std, mmd_std, frames=1000):
+    """A HUSD pretraining run whose scalars.csv logs these spreads at steps 100, 200, ..."""
+    d = root / "pretrain" / domain / method / f"seed{seed}"
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps({"exp_name": method, "env_id": domain, "seed": seed, "mode": "pretrain",
+                                               "num_train_frames": frames, "mmd_lambda": lam}))
+    rows = []
+    for tag, vals in (("charts/r_entropy", ent_std), ("charts/r_mmd", mmd_std), ("charts/r_entropy_std", ent_std),
+                      ("charts/lambda_r_mmd_std", mmd_std)):
+        rows += [f"{tag},{100 * (i + 1)},{v}" for i, v in enumerate(vals)]
+    (d / "scalars.csv").write_text("\n".join(["tag,step,value", *rows]) + "\n")
+    return d
+
+
+def report(root, out, **kw):
+    return urlb_report.main(urlb_report.Args(runs=(str(root),), out=str(out), reps=REPS, **kw))
+
+
+def test_husd_settings_are_named_by_lambda_and_compared(tmp_path):
+    rng = np.random.default_rng(1)
+    for s in range(3):
+        for t in ("walker_stand", "walker_run"):
+            run(tmp_path, "husd_ddpg", t, s, rng.uniform(0.3, 1), lam=15.0)
+            run(tmp_path, "husd_ddpg_lam1000", t, s, rng.uniform(0.3, 1), lam=1000.0)
+            run(tmp_path, "cic_ddpg", t, s, rng.uniform(0.3, 1))
+            run(tmp_path, "ddpg", t, s, rng.uniform(0.3, 1))
+    report(tmp_path, tmp_path / "out")
+    saved = json.loads((tmp_path / "out" / "comparisons.json").read_text())
+    assert saved["display_names"] == {"husd_ddpg": "HUSD (λ=15)", "husd_ddpg_lam1000": "HUSD (λ=1000)",
+                                      "cic_ddpg": "CIC", "ddpg": "DDPG, no pretraining"}
+    assert saved["husd_lambdas"] == {"husd_ddpg": 15.0, "husd_ddpg_lam1000": 1000.0}
+    assert [(c["a"], c["b"]) for c in saved["comparisons"]] == [
+        ("husd_ddpg", "cic_ddpg"), ("husd_ddpg", "ddpg"), ("husd_ddpg_lam1000", "husd_ddpg"),
+        ("husd_ddpg_lam1000", "cic_ddpg"), ("husd_ddpg_lam1000", "ddpg"), ("cic_ddpg", "ddpg")]
+    assert "| HUSD (λ=1000) vs HUSD (λ=15) |" in (tmp_path / "out" / "report.md").read_text()
+    # both settings are set beside the paper's HUSD; the ordering table counts HUSD once
+    stand = saved["paper"]["walker_stand"]
+    assert [m for m, _ in stand["paper"]] == ["husd_ddpg", "cic_ddpg"]
+    assert {(f["a"], f["b"]) for f in stand["focus"] if f["paper"] is not None} == {
+        ("husd_ddpg", "cic_ddpg"), ("husd_ddpg_lam1000", "cic_ddpg")}
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "| walker_stand | HUSD (λ=15) " in text and ("| the paper |" in text)
+    assert text.count("| HUSD (paper) |") == 1 and "(λ=15) (paper)" not in text
+
+
+def test_one_exp_name_at_two_lambdas_is_refused(tmp_path):
+    run(tmp_path, "husd_ddpg", "walker_stand", 0, 0.5, lam=15.0)
+    run(tmp_path, "husd_ddpg", "walker_stand", 1, 0.5, lam=1000.0)
+    with pytest.raises(ValueError, match="different --mmd-lambda.*--exp-name-suffix"):
+        report(tmp_path, tmp_path / "out")
+
+
+def test_several_domains_report_each_domain_and_all_tasks(tmp_path):
+    rng = np.random.default_rng(2)
+    walker, quad = ("walker_stand", "walker_run"), ("quadruped_stand", "quadruped_walk")
+    for s in range(3):
+        for t in walker + quad:
+            run(tmp_path, "husd_ddpg", t, s, rng.uniform(0.3, 1), lam=15.0)
+            run(tmp_path, "ddpg", t, s, rng.uniform(0.3, 1))
+        for t in walker:  # APT on walker only
+            run(tmp_path, "apt_ddpg", t, s, rng.uniform(0.3, 1))
+    with pytest.raises(ValueError, match="apt_ddpg has no finished run on task"):
+        report(tmp_path, tmp_path / "strict")
+    out = tmp_path / "out"
+    report(tmp_path, out, allow_missing=True)
+    for scope, tasks, methods in (("walker", walker, {"husd_ddpg", "apt_ddpg", "ddpg"}),
+                                  ("quadruped", quad, {"husd_ddpg", "ddpg"}), ("all", walker + quad,
+                                                                                {"husd_ddpg", "ddpg"})):
+        folder = out if scope == "all" else out / scope
+        saved = json.loads((folder / "comparisons.json").read_text())
+        assert saved["scope"] == scope and saved["tasks"] == list(tasks)
+        assert set(json.loads((folder / "aggregates.json").read_text())) == methods
+        for f in ("report.md", "per_task.md", "curves.md", "aggregates.png", "curves.png", "per_task.png"):
+            assert (folder / f).is_file(), (scope, f)
+    # a domain's report is the report of that domain's tasks alone
+    report(tmp_path, tmp_path / "walker_alone", tasks=walker)
+    alone = json.loads((tmp_path / "walker_alone" / "comparisons.json").read_text())
+    assert json.loads((out / "walker" / "comparisons.json").read_text())["comparisons"] == alone["comparisons"]
+    text = (out / "report.md").read_text()
+    assert "[walker](walker/report.md)" in text and "[quadruped](quadruped/report.md)" in text
+    assert "apt_ddpg: left out" in text
+
+
+def test_domain_reports_only_and_stale_all_task_files_removed(tmp_path):
+    run(tmp_path, "cic_ddpg", "walker_stand", 0, 0.5)
+    run(tmp_path, "ddpg", "quadruped_stand", 0, 0.3)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "aggregates.json").write_text("{}")  # from an earlier report
+    report(tmp_path, out, allow_missing=True)
+    assert not (out / "aggregates.json").exists()
+    assert "No report over all tasks: no method has a seed with a finished run on every task" in \
+        (out / "report.md").read_text()
+    assert set(json.loads((out / "walker" / "aggregates.json").read_text())) == {"cic_ddpg"}
+    assert set(json.loads((out / "quadruped" / "aggregates.json").read_text())) == {"ddpg"}
+
+
+def test_mmd_share_beside_the_finetuning_score(tmp_path):
+    tasks = ("walker_stand", "walker_run")
+    ratios, scores = [0.1, 0.5, 2.0, 4.0, 8.0], {}
+    for s, ratio in enumerate(ratios):
+        # the spreads: the entropy term's 0.2 throughout, the MMD term's ratio x 0.2 in the last 10% of the frames
+        # (the logs at steps 900 and 1000), 0.01 before
+        pretrain_run(tmp_path, "husd_ddpg", "walker", s, 1000.0, [0.2] * 10, [0.01] * 8 + [0.2 * ratio] * 2)
+        for t in tasks:
+            scores[(s, t)] = 0.2 + 0.15 * ((s * 7 + len(t)) % 5)
+            run(tmp_path, "husd_ddpg", t, s, scores[(s, t)], lam=1000.0)
+            run(tmp_path, "ddpg", t, s, 0.4)
+    pretrain_run(tmp_path, "husd_ddpg_lam15", "walker", 0, 15.0, [0.2] * 10, [0.01] * 10).joinpath(
+        "scalars.csv").unlink()  # a run whose share was never logged
+    out = tmp_path / "out"
+    report(tmp_path, out)
+    mmd = json.loads((out / "comparisons.json").read_text())["mmd_share"]
+    got = {r["seed"]: r for r in mmd["runs"]}
+    want_scores = [np.mean([scores[(s, t)] for t in tasks]) for s in range(5)]
+    for s in range(5):
+        assert got[s]["ratio"] == pytest.approx(ratios[s], rel=1e-5)
+        assert got[s]["finetune_score"] == pytest.approx(want_scores[s], rel=1e-5)
+    rho = stats.spearmanr(ratios, want_scores).statistic
+    p = stats.permutation_test((ratios, want_scores), lambda x, y: stats.spearmanr(x, y).statistic,
+                               permutation_type="pairings", n_resamples=np.inf, alternative="two-sided").pvalue
+    assert mmd["n"] == 5 and mmd["spearman_rho"] == pytest.approx(rho, abs=1e-6)
+    assert mmd["p_value"] == pytest.approx(p, abs=1e-6)
+    text = (out / "report.md").read_text()
+    assert "## HUSD's MMD term and the finetuning outcome" in text
+    assert "Without a logged share (no scalars.csv): pretrain/walker/husd_ddpg_lam15/seed0." in text
+    shares = json.loads((out / "mmd_share.json").read_text())
+    assert "choice" not in shares and len(shares["runs"]) == 5  # a grid chooses no lambda
+
+
+def test_too_few_runs_for_the_relation(tmp_path):
+    pretrain_run(tmp_path, "husd_ddpg", "walker", 0, 1000.0, [0.2] * 10, [0.4] * 10)
+    run(tmp_path, "husd_ddpg", "walker_stand", 0, 0.5, lam=1000.0)
+    report(tmp_path, tmp_path / "out")
+    mmd = json.loads((tmp_path / "out" / "comparisons.json").read_text())["mmd_share"]
+    assert mmd["n"] == 1 and "spearman_rho" not in mmd
+    assert "the relation is not computed (it needs 4)" in (tmp_path / "out" / "report.md").read_text()
