@@ -1,6 +1,7 @@
 """maze_report.py: the metrics against brute force, the report end to end, skip / resume / failure of the
 launcher, adoption and locks."""
 
+import functools
 import json
 import math
 import subprocess
@@ -13,6 +14,15 @@ from scipy.special import logsumexp
 import husd_ddpg
 import maze_env
 import maze_report
+
+
+@pytest.fixture(autouse=True, scope="module")
+def mmd_of_places_once():
+    """maze_report.mmd_of_places is a seeded Monte Carlo value (batch 32768) that every report recomputes for
+    its table: each (places, spread) is computed once in this module, by the real function."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(maze_report, "mmd_of_places", functools.cache(maze_report.mmd_of_places))
+        yield
 
 
 def clustered(K=10, M=20, spread=0.05, seed=0, layout="square_a"):
@@ -267,7 +277,9 @@ def test_report_end_to_end(tmp_path):
 
 
 @pytest.mark.slow
-def test_runs_from_before_the_core_fix_are_refused_or_marked(tmp_path):
+def test_runs_from_before_the_core_fix_are_refused_or_marked(tmp_path, monkeypatch):
+    drawn = []  # the figures are test_report_end_to_end's; here only that each would be drawn
+    monkeypatch.setattr(maze_report, "figure", lambda panels, ncols, path, caption: drawn.append(path.name))
     src = tmp_path / "src"
     before = subprocess.run(["git", "rev-parse", maze_report.CORE_FIX + "~1"], cwd=maze_report.ROOT,
                             capture_output=True, text=True).stdout.strip()
@@ -280,6 +292,7 @@ def test_runs_from_before_the_core_fix_are_refused_or_marked(tmp_path):
     summary = maze_report.report(src, tmp_path / "out", allow_stale=True)
     assert summary["stale_runs"] == ["square_a/cic/seed0", "square_a/husd/seed1"]
     assert "**Stale: 2 of 3 runs" in (tmp_path / "out" / "tables.md").read_text()
+    assert "figure_methods.png" in drawn and "figure_methods_seeds.png" in drawn
     assert not maze_report.trained_before_core_fix(maze_report.CORE_FIX) and maze_report.trained_before_core_fix(before)
 
 
