@@ -54,6 +54,9 @@ def test_pages_name_no_history_and_no_placeholders():
     history = re.compile(r"\bsessions?\b|\(#\d+\)|\bissue #?\d+|open question|planner|_RESULTS\b", re.I)
     found = {p.name: history.findall(p.read_text()) for p in PAGES}
     assert not {k: v for k, v in found.items() if v}
+    placeholder = re.compile(r"@[A-Za-z][\w-]*@")  # @WORD@: a number or name still to be filled in
+    found = {p.name: placeholder.findall(p.read_text()) for p in PAGES}
+    assert not {k: v for k, v in found.items() if v}, "placeholders left in the docs"
 
 
 def test_readme_is_short_and_starts_with_the_commands():
