@@ -65,12 +65,13 @@ def test_tiny_sweep_through_submitit_then_report(tmp_path):
 
     tiny = ("--hidden-dim 16 --batch-size 32 --num-seed-frames 100 --eval-every-frames 150 "
             "--num-eval-episodes 1 --buffer-size 2000 --num-sweep-skills 2 --sweep-steps-per-skill 50")
+    # pretraining: 150 frames, so one evaluation (nothing here reads its eval.csv); finetuning: two, the curves' rows
     a = sweep.Args(scripts=("cic_ddpg.py", "ddpg"), domains=("walker",), tasks=("walker_run",), seeds=(0, 1),
-                   pretrain_frames=300, finetune_frames=300, script_args=tiny, runs_dir=str(tmp_path / "runs"),
+                   pretrain_frames=150, finetune_frames=300, script_args=tiny, runs_dir=str(tmp_path / "runs"),
                    launcher="debug", threads=1, checkpoint_every=0)
     status = sweep.main(a)
     assert set(status.values()) == {"done"} and len(status) == 6
-    snapshot = tmp_path / "runs" / "pretrain" / "walker" / "cic_ddpg" / "seed1" / "snapshot_300.pt"
+    snapshot = tmp_path / "runs" / "pretrain" / "walker" / "cic_ddpg" / "seed1" / "snapshot_150.pt"
     assert snapshot.exists()
     assert set(sweep.main(a).values()) == {"complete"}
     aggs = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out"), reps=100))
