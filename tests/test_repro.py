@@ -10,6 +10,7 @@ reference's cpu.json records it.
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import os
 import platform
@@ -26,7 +27,7 @@ REPRO = ROOT / "results" / "repro"
 REF = REPRO / "walker_stand_ddpg_seed0"
 FRAMES = 4500
 """frames rerun: the reference's evaluations at 1,500 and 3,000 frames (before the first update, at 4,000) and
-at 4,500 (after 250 updates)"""
+at 4,500 (after 251 updates)"""
 ISA = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_bf16", "avx512_fp16", "amx_bf16", "amx_tile")
 """the instruction-set flags the libraries' dispatch looks at, as /proc/cpuinfo spells them"""
 SAME_KIND = ("vendor_id", "model_name", "family_model_stepping", "isa", "libc")
@@ -115,6 +116,29 @@ def test_a_mismatch_names_both_cpus():
     assert ref_cpu["model_name"] in text and "Some Xeon" in text and "reference 1.0, here 1.5" in text
     assert "different CPUs" in text
     assert "the same kind of CPU" in mismatch(env, {1500: ("1.0", "0.1")}, {}, ref_cpu, ref_cpu, config, config)
+
+
+def fingerprints():
+    """results/repro/fingerprint.py as a module, and the lines of fingerprints.jsonl."""
+    spec = importlib.util.spec_from_file_location("fingerprint", REPRO / "fingerprint.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module, [json.loads(ln) for ln in module.LINES.read_text().splitlines()]
+
+
+def test_fingerprints_agree_with_the_reference_and_the_readme():
+    """fingerprints.jsonl's `switch` lines ran the reference's first 4,500 frames under its switch (one evaluation
+    at the end instead of three): they end with its evaluation at 4,500. Every setting run twice gave the same bits
+    both times. README.md shows the table that `fingerprint.py --table` makes of the lines."""
+    module, lines = fingerprints()
+    env, _ = documented_command()
+    switch = [r for r in lines if r["name"] == "switch"]
+    assert switch and all(r["env"] == env and r["threads"] == 1 and r["frames"] == FRAMES for r in switch)
+    assert {r["eval"][-1] for r in switch} == {f"{FRAMES},{','.join(rows(REF / 'eval.csv')[FRAMES])}"}
+    names = [r["name"] for r in lines]
+    for name in {n for n in names if names.count(n) > 1}:
+        assert len({r["weights"] for r in lines if r["name"] == name}) == 1, name
+    assert module.table(lines) in (REPRO / "README.md").read_text()
 
 
 @pytest.mark.slow
