@@ -19,6 +19,7 @@ import csv
 import json
 import math
 import os
+import platform
 import random
 import re
 import subprocess
@@ -1044,19 +1045,34 @@ class RunLog:
 
 
 def write_config(args: Args, run_dir: Path, device: torch.device, resumed_at: int | None) -> dict:
-    """config.json: every flag, library versions and the commit that began the run (a resumed run adds the frame
-    and commit of each resume)."""
-    config = {**asdict(args), "versions": {"python": sys.version.split()[0], "torch": torch.__version__,
-                                           "numpy": np.__version__}, "git_commit": git_commit()}
+    """config.json: every flag (`cuda`: the device used, not the flag), this machine's CPU, library versions and
+    the commit that began the run (a resumed run adds the frame, commit and CPU of each resume)."""
+    config = {**asdict(args), "cuda": device.type == "cuda", "cpu": cpu_model(),
+              "versions": {"python": sys.version.split()[0], "torch": torch.__version__, "numpy": np.__version__},
+              "git_commit": git_commit()}
     if resumed_at is not None and (run_dir / "config.json").exists():  # keep the commit that began the run
         try:
             began = json.loads((run_dir / "config.json").read_text())
         except ValueError:  # unreadable: the first commit is unknown
             began = {"git_commit": None}
-        config["resumed_at"] = [*began.get("resumed_at", []), {"frame": resumed_at, "git_commit": config["git_commit"]}]
+        config["resumed_at"] = [*began.get("resumed_at", []), {"frame": resumed_at, "git_commit": config["git_commit"],
+                                                                "cpu": config["cpu"]}]
+        config["cpu"] = began.get("cpu")
         config["git_commit"] = began.get("git_commit")
     (run_dir / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
     return config
+
+
+def cpu_model() -> str | None:
+    """This machine's CPU (Linux's /proc/cpuinfo "model name"), None where it cannot be read: a run's float results
+    follow its CPU's numerical kernels (docs/contributing.md, reproducibility)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or None
 
 
 def git_commit() -> str | None:

@@ -19,7 +19,8 @@ import maze_env
 @pytest.mark.slow
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_maze_pretraining_end_to_end(script, tmp_path):
-    res = run(script, tmp_path, env_id="square_a", num_train_frames=600, num_eval_trajectories=3)
+    # --cuda asked for where the tests hide CUDA: the run is on the CPU, and config.json says so
+    res = run(script, tmp_path, env_id="square_a", num_train_frames=600, num_eval_trajectories=3, cuda=True)
     for f in ("config.json", "trajectories.npz", "skills.png", "metrics.json", "snapshot_600.pt", "done.json",
               "scalars.csv"):
         assert (tmp_path / f).is_file(), f
@@ -27,6 +28,10 @@ def test_maze_pretraining_end_to_end(script, tmp_path):
     cfg = json.loads((tmp_path / "config.json").read_text())
     for k in ("exp_name", "env_id", "seed", "mode", "snapshot_path", "versions", "git_commit"):
         assert k in cfg
+    assert cfg["cuda"] is False
+    if os.path.exists("/proc/cpuinfo"):  # Linux: the model name the kernel reports
+        with open("/proc/cpuinfo") as f:
+            assert cfg["cpu"] and f"model name\t: {cfg['cpu']}" in f.read()
     assert cfg["exp_name"] == script and cfg["mode"] == "pretrain"
     data = maze_env.load_trajectories(tmp_path / "trajectories.npz")
     assert data["positions"].shape == (10, 3, 51, 2) and data["positions_det"].shape == (10, 1, 51, 2)
@@ -199,11 +204,12 @@ def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     torch.save(ckpt, path)
     cfg_path = tmp_path / "split" / "config.json"
     began = json.loads(cfg_path.read_text())
-    cfg_path.write_text(json.dumps({**began, "git_commit": "0" * 40}))  # as if begun at an earlier commit
+    cfg_path.write_text(json.dumps({**began, "git_commit": "0" * 40, "cpu": "another CPU"}))  # as if begun elsewhere
     res = run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)
-    # config.json keeps the commit that began the run and lists the commit and frame of each resume
+    # config.json keeps the commit and CPU that began the run and lists the commit, frame and CPU of each resume
     cfg = json.loads(cfg_path.read_text())
-    assert cfg["git_commit"] == "0" * 40 and cfg["resumed_at"] == [{"frame": 600, "git_commit": began["git_commit"]}]
+    assert cfg["git_commit"] == "0" * 40 and cfg["cpu"] == "another CPU"
+    assert cfg["resumed_at"] == [{"frame": 600, "git_commit": began["git_commit"], "cpu": began["cpu"]}]
     # the run's time adds the first process's share (up to its last checkpoint) to the resumed one's
     assert ckpt["elapsed_s"] > 0 and res["time_s"] == pytest.approx(ckpt["elapsed_s"] + res["time_s_this_process"])
     assert_same_weights(snapshot_weights(tmp_path / "full" / "snapshot_1000.pt"),
