@@ -165,3 +165,12 @@ def test_committed_results_hold_no_machine_paths():
             found += [f"{path.relative_to(ROOT)}: {k}" for k, v in json.loads(path.read_text()).items()
                       if isinstance(v, str) and v.startswith("/")]
     assert not found
+
+
+def test_committed_runs_record_the_device_they_used():
+    """`cuda` in a committed config.json is the device the run used: false for every run made with a CPU build of
+    torch (which cannot use CUDA)."""
+    wrong = [str(p.relative_to(ROOT)) for p in sorted((ROOT / "results").rglob("config.json"))
+             if (c := json.loads(p.read_text())).get("versions", {}).get("torch", "").endswith("+cpu")
+             and c.get("cuda") is not False]
+    assert not wrong, f"{len(wrong)} config.json say cuda where torch had no CUDA: {wrong[:5]}"
