@@ -17,7 +17,8 @@ with the maze's ratio at lambda = 15 for reference, from results/maze/square_a/h
 
 `python urlb_mmd.py --collect RUNS --into RESULTS` copies finished runs (done.json) from RUNS into
 RESULTS (config.json, eval.csv, done.json and scalars.csv; scalars.csv is written from the run's
-TensorBoard events where the run has none of its own), so that a study's runs can be committed.
+TensorBoard events where the run has none of its own; a config.json that holds the --cuda flag where a CPU
+build of torch made the run gets "cuda": false, the device it used), so that a study's runs can be committed.
 """
 
 from __future__ import annotations
@@ -79,15 +80,29 @@ def collect_runs(src_root: Path, dst_root: Path) -> list[Path]:
         src = done.parent
         dst = dst_root / src.relative_to(src_root)
         dst.mkdir(parents=True, exist_ok=True)
-        for name in ("config.json", "eval.csv", "done.json"):
+        for name in ("eval.csv", "done.json"):
             if (src / name).exists():
                 shutil.copy2(src / name, dst / name)
+        if (src / "config.json").exists():
+            copy_config(src / "config.json", dst / "config.json")
         if (src / "scalars.csv").exists():
             shutil.copy2(src / "scalars.csv", dst / "scalars.csv")
         elif any(src.glob("events.out.tfevents.*")):
             (dst / "scalars.csv").write_text(events_scalars_csv(src))
         copied.append(dst)
     return copied
+
+
+def copy_config(src: Path, dst: Path) -> None:
+    """Copy a run's config.json; a run made with a CPU build of torch (which cannot use CUDA) by a script that
+    recorded the --cuda flag instead of the device gets the device, "cuda": false, and nothing else changes."""
+    text = src.read_text()
+    cfg = json.loads(text)
+    if cfg.get("cuda") is True and str(cfg.get("versions", {}).get("torch", "")).endswith("+cpu"):
+        text = text.replace('"cuda": true', '"cuda": false', 1)
+        if json.loads(text) != {**cfg, "cuda": False}:
+            raise ValueError(f"{src}: could not set its cuda field to the device used")
+    dst.write_text(text)
 
 
 def read_scalars(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -64,9 +64,19 @@ def test_events_become_the_same_scalars_csv(tmp_path):
         w.add_scalar("eval/episode_reward", 5.0, step)  # not a training scalar
     w.add_scalar("charts/r_entropy_std", 0.75, 2000)  # a step logged twice keeps its last value
     w.close()
-    for name in ("config.json", "eval.csv", "done.json"):
+    for name in ("eval.csv", "done.json"):
         (src / name).write_text(name)
+    # made by a script that recorded the --cuda flag, with a CPU build of torch: the copy says the device
+    cfg = {"exp_name": "husd_ddpg", "cuda": True, "versions": {"torch": "2.13.0+cpu"}, "track": True}
+    (src / "config.json").write_text(json.dumps(cfg, indent=2))
+    gpu = tmp_path / "runs" / "pretrain" / "walker" / "husd_ddpg" / "seed1"  # a CUDA build: left as it is
+    gpu.mkdir()
+    (gpu / "config.json").write_text(json.dumps({**cfg, "versions": {"torch": "2.13.0+cu128"}}, indent=2))
+    (gpu / "done.json").write_text("{}")
     copied = urlb_mmd.collect_runs(tmp_path / "runs", tmp_path / "results")
+    assert json.loads((copied[0] / "config.json").read_text()) == {**cfg, "cuda": False}
+    assert (copied[1] / "config.json").read_text() == (gpu / "config.json").read_text()
+    copied = copied[:1]
     assert copied == [tmp_path / "results" / "pretrain" / "walker" / "husd_ddpg" / "seed0"]
     assert (copied[0] / "scalars.csv").read_text() == (
         "tag,step,value\ncharts/r_entropy_std,1000,0.25\ncharts/r_entropy_std,2000,0.75\n"
