@@ -157,7 +157,9 @@ def run_share(run_dir: Path, root: Path) -> Share | None:
                  float(cfg["mmd_lambda"]), cfg.get("mmd_skill_space", "raw"), last, end, (steps, ratio))
 
 
-def find_shares(roots: list[Path]) -> list[Share]:
+def find_shares(roots: list[Path], unlogged: list[tuple[str, str]] | None = None) -> list[Share]:
+    """The share of every HUSD pretraining run under `roots`; the HUSD pretraining runs without a scalars.csv go
+    into `unlogged` as (run folder relative to its root, env_id) when a list is given."""
     shares = []
     for root in roots:
         if not root.is_dir():
@@ -166,6 +168,10 @@ def find_shares(roots: list[Path]) -> list[Share]:
             s = run_share(cfg.parent, root)
             if s is not None:
                 shares.append(s)
+            elif unlogged is not None and not (cfg.parent / "scalars.csv").exists():
+                c = json.loads(cfg.read_text())
+                if c.get("mode") == "pretrain" and str(c.get("exp_name", "")).startswith("husd"):
+                    unlogged.append((str(cfg.parent.relative_to(root)), str(c.get("env_id"))))
     return sorted(shares, key=lambda s: (s.env_id, s.skill_space, s.mmd_lambda, s.exp_name, s.seed))
 
 

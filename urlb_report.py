@@ -725,16 +725,10 @@ def mmd_share(results: list[RunResult], a: Args) -> tuple[list[urlb_mmd.Share], 
     """The MMD share (urlb_mmd) of every HUSD pretraining run under --runs whose domain the report covers, and
     the HUSD pretraining runs that logged no scalars.csv (their share is unknown)."""
     domains = {urlb_env.domain_of(r.task) for r in results}
-    shares, unlogged = [], []
-    for root in map(Path, roots(a)):
-        for cfg_path in sorted(root.rglob("config.json")):
-            cfg = json.loads(cfg_path.read_text())
-            if cfg.get("mode") != "pretrain" or not is_husd(str(cfg.get("exp_name", ""))) or \
-                    urlb_env.domain_of(str(cfg.get("env_id"))) not in domains:
-                continue
-            s = urlb_mmd.run_share(cfg_path.parent, root)
-            (shares.append(s) if s is not None else unlogged.append(str(cfg_path.parent.relative_to(root))))
-    return shares, unlogged
+    unlogged: list[tuple[str, str]] = []
+    shares = urlb_mmd.find_shares(list(map(Path, roots(a))), unlogged)
+    return ([s for s in shares if urlb_env.domain_of(s.env_id) in domains],
+            [run for run, env_id in unlogged if urlb_env.domain_of(env_id) in domains])
 
 
 def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_table: str) -> dict:
