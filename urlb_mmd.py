@@ -72,7 +72,10 @@ def events_scalars_csv(run_dir: Path) -> str:
 
 
 def collect_runs(src_root: Path, dst_root: Path) -> list[Path]:
-    """Copy every finished run (done.json) below src_root to the same relative path below dst_root."""
+    """Copy every finished run (done.json) below src_root to the same relative path below dst_root: its
+    config.json, eval.csv, done.json and scalars.csv, and for a pretraining run its last snapshot
+    (snapshot_<num_train_frames>.pt, what finetuning starts from), so that a new finetuning task does not need
+    the pretraining again."""
     if not src_root.is_dir():
         raise FileNotFoundError(f"--collect {src_root} is not a folder")
     copied = []
@@ -89,6 +92,11 @@ def collect_runs(src_root: Path, dst_root: Path) -> list[Path]:
             shutil.copy2(src / "scalars.csv", dst / "scalars.csv")
         elif any(src.glob("events.out.tfevents.*")):
             (dst / "scalars.csv").write_text(events_scalars_csv(src))
+        if (src / "config.json").exists():
+            cfg = json.loads((src / "config.json").read_text())
+            last = src / f"snapshot_{cfg.get('num_train_frames')}.pt"
+            if cfg.get("mode") == "pretrain" and last.exists():
+                shutil.copy2(last, dst / last.name)
         copied.append(dst)
     return copied
 

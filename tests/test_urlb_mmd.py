@@ -64,10 +64,11 @@ def test_events_become_the_same_scalars_csv(tmp_path):
         w.add_scalar("eval/episode_reward", 5.0, step)  # not a training scalar
     w.add_scalar("charts/r_entropy_std", 0.75, 2000)  # a step logged twice keeps its last value
     w.close()
-    for name in ("eval.csv", "done.json"):
+    for name in ("eval.csv", "done.json", "snapshot_100.pt", "snapshot_2000.pt", "checkpoint.pt"):
         (src / name).write_text(name)
     # made by a script that recorded the --cuda flag, with a CPU build of torch: the copy says the device
-    cfg = {"exp_name": "husd_ddpg", "cuda": True, "versions": {"torch": "2.13.0+cpu"}, "track": True}
+    cfg = {"exp_name": "husd_ddpg", "mode": "pretrain", "num_train_frames": 2000, "cuda": True,
+           "versions": {"torch": "2.13.0+cpu"}, "track": True}
     (src / "config.json").write_text(json.dumps(cfg, indent=2))
     gpu = tmp_path / "runs" / "pretrain" / "walker" / "husd_ddpg" / "seed1"  # a CUDA build: left as it is
     gpu.mkdir()
@@ -82,6 +83,10 @@ def test_events_become_the_same_scalars_csv(tmp_path):
         "tag,step,value\ncharts/r_entropy_std,1000,0.25\ncharts/r_entropy_std,2000,0.75\n"
         "losses/critic_loss,1000,0.001\nlosses/critic_loss,2000,0.0005\n")
     assert (copied[0] / "eval.csv").read_text() == "eval.csv"
+    # a pretraining run keeps its last snapshot (what finetuning starts from), not the earlier ones or the checkpoint
+    assert sorted(p.name for p in copied[0].iterdir()) == ["config.json", "done.json", "eval.csv", "scalars.csv",
+                                                           "snapshot_2000.pt"]
+    assert (copied[0] / "snapshot_2000.pt").read_text() == "snapshot_2000.pt"
 
 
 def test_sweep_suffix_makes_its_own_row_and_leaves_the_control(tmp_path):
