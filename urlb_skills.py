@@ -5,7 +5,8 @@ animated GIF of them side by side.
     python urlb_skills.py --snapshot runs/urlb/pretrain/walker/husd_ddpg/seed0/snapshot_2000000.pt \\
         --out results/urlb_reduced
 
-Writes OUT/skills_<exp_name>.png (a row per skill, a column per time step) and OUT/skills_<exp_name>.gif.
+Writes OUT/skills_<domain>_<exp_name>.png (a row per skill, a column per time step) and
+OUT/skills_<domain>_<exp_name>.gif (one exp_name pretrains on several domains).
 Each skill acts deterministically (the actor's mean) from the domain's random initial state. Skills:
 one-hot methods (BeCL) show their first 8 skills, continuous ones (HUSD, CIC: U[0,1]^d) 8 seeded draws;
 MOSS draws its explore-half skill and, from the switch on, the same values in the control half.
@@ -117,6 +118,7 @@ def main(a: Args) -> dict:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     name = snap["exp_name"]
+    stem = f"skills_{snap['domain']}_{name}"
 
     import matplotlib
 
@@ -139,7 +141,7 @@ def main(a: Args) -> dict:
     fig.suptitle(f"{name}, {snap['domain']}, snapshot at {snap['frame']:,} frames: {rows} {what}, deterministic "
                  f"actions, frames over {a.steps} steps", fontsize=8)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
-    png = out / f"skills_{name}.png"
+    png = out / f"{stem}.png"
     fig.savefig(png, dpi=110)
     plt.close(fig)
 
@@ -158,7 +160,7 @@ def main(a: Args) -> dict:
     sample = Image.fromarray(np.concatenate([np.asarray(x) for x in picks], 0))
     palette = sample.quantize(colors=64, dither=Image.Dither.NONE)
     tiles = [x.quantize(palette=palette, dither=Image.Dither.NONE) for x in tiles]
-    gif = out / f"skills_{name}.gif"
+    gif = out / f"{stem}.gif"
     tiles[0].save(gif, save_all=True, append_images=tiles[1:], duration=66, loop=0, optimize=True)
     env.close()
     print(f"wrote {png} and {gif}")

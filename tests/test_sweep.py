@@ -85,7 +85,7 @@ def test_tiny_sweep_through_submitit_then_report(tmp_path):
                                                 steps=10, columns=2, size=32))
     except urlb_env.RenderingUnavailable:
         return
-    assert Path(res["png"]).name == "skills_cic_ddpg.png"
+    assert Path(res["png"]).name == "skills_walker_cic_ddpg.png"
 
 
 @pytest.mark.slow
