@@ -19,6 +19,8 @@ same expert scores).
 
 Writes `OUT/aggregates.json` ({exp_name: {"IQM": [point, low, high], ...}}, normalised scores as
 fractions), `OUT/comparisons.json` (the rule, every comparison, the paper's order), `OUT/report.md`,
+`OUT/runs.md` / `OUT/runs.json` (every finished run under --runs, pretraining included, with its commit and
+minutes, and the totals per stage, domain and method),
 `OUT/per_task.md` (Table 4 style: mean return +- standard error per task), `OUT/aggregates.png` (Fig. 1
 style), the learning curves `OUT/curves.png` and `OUT/curves.md` (normalised evaluation return against
 finetuning frames, mean +- standard error over seeds, one panel per task) and `OUT/per_task.png` (each
@@ -694,6 +696,7 @@ def main(a: Args) -> dict:
         results = [r for r in results if r.task in a.tasks]
     domains = [d for d in urlb_env.DOMAINS if any(urlb_env.domain_of(r.task) == d for r in results)]
     out = Path(a.out)
+    write_costs(list(map(Path, roots(a))), out, command(a))
     shares, unlogged = mmd_share(results, a)
     if shares:
         urlb_mmd.report(shares, out, urlb_mmd.maze_ratio(urlb_mmd.ROOT / urlb_mmd.MAZE_REFERENCE), pilot=False,
@@ -715,6 +718,87 @@ def main(a: Args) -> dict:
         aggs = {}
         write_domains_only(out, a, domains, str(e))
     return aggs
+
+
+def run_costs(roots: list[Path]) -> list[dict]:
+    """Every finished run (done.json) under roots, pretraining and finetuning, whether or not the report uses it:
+    where it is, what it is, the commit that trained it (config.json) and its wall-clock minutes (done.json
+    time_s: evaluations included, the processes of a resumed run summed)."""
+    rows = []
+    for root in roots:
+        for done in sorted(root.rglob("done.json")):
+            run = done.parent
+            try:
+                cfg = json.loads((run / "config.json").read_text())
+                fin = json.loads(done.read_text())
+            except (OSError, json.JSONDecodeError) as e:
+                raise ValueError(f"{run}: unreadable config.json or done.json ({e})") from e
+            missing = [k for k in ("exp_name", "env_id", "seed", "mode") if k not in cfg]
+            if missing or "time_s" not in fin:
+                raise ValueError(f"{run}: config.json lacks {missing} or done.json lacks time_s")
+            name = str(cfg["exp_name"])
+            env_id = str(cfg["env_id"]).lower()
+            if env_id not in urlb_env.TASKS and env_id not in urlb_env.DOMAINS:
+                continue  # a maze run
+            shown = (f"HUSD (λ={float(cfg['mmd_lambda']):g})" if is_husd(name) and "mmd_lambda" in cfg
+                     else DISPLAY_NAMES.get(name, name))
+            rows.append({"run": str(run.relative_to(root)), "stage": str(cfg["mode"]), "exp_name": name,
+                         "method": shown, "env_id": env_id, "domain": urlb_env.domain_of(env_id),
+                         "seed": int(cfg["seed"]), "frames": fin.get("frames"),
+                         "minutes": round(float(fin["time_s"]) / 60, 1),
+                         "commit": str(cfg.get("git_commit") or "")[:7], "cpu": cfg.get("cpu")})
+    return rows
+
+
+def cost_groups(rows: list[dict]) -> list[dict]:
+    """The runs grouped by stage, domain and method (pretraining first, methods in by_name order): how many, the
+    range of their minutes, their hours in all, their commits and CPUs."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["stage"], r["domain"], r["exp_name"]), []).append(r)
+    order = {m: i for i, m in enumerate(by_name({k[2] for k in groups}))}
+    out = []
+    for (stage, domain, name), rs in sorted(groups.items(), key=lambda kv: (kv[0][0] != "pretrain",
+                                            list(urlb_env.DOMAINS).index(kv[0][1]), order[kv[0][2]])):
+        mins = [r["minutes"] for r in rs]
+        out.append({"stage": stage, "domain": domain, "exp_name": name, "method": rs[0]["method"], "runs": len(rs),
+                    "tasks": sorted({r["env_id"] for r in rs}), "seeds": sorted({r["seed"] for r in rs}),
+                    "minutes_min": min(mins), "minutes_max": max(mins), "hours": round(sum(mins) / 60, 2),
+                    "commits": sorted({r["commit"] for r in rs}),
+                    "cpus": sorted({r["cpu"] for r in rs if r["cpu"]})})
+    return out
+
+
+def minutes_range(g: dict) -> str:
+    lo, hi = f"{g['minutes_min']:.0f}", f"{g['minutes_max']:.0f}"
+    return lo if lo == hi else f"{lo}-{hi}"
+
+
+def write_costs(roots: list[Path], out: Path, cmd: str) -> dict:
+    """OUT/runs.md and OUT/runs.json: every finished run under --runs with its commit and minutes, and the
+    totals per stage, domain and method."""
+    rows = run_costs(roots)
+    groups = cost_groups(rows)
+    hours = round(sum(r["minutes"] for r in rows) / 60, 2)
+    res = {"command": cmd, "runs": rows, "groups": groups, "hours": hours}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "runs.json").write_text(json.dumps(res, indent=2, ensure_ascii=False) + "\n")
+    lines = ["# Runs and their cost", "", f"Generated by `{cmd}`: every finished run (a `done.json`) under --runs, "
+             "pretraining and finetuning, including the runs the report leaves out. Minutes: `done.json` `time_s` "
+             "(wall clock, evaluations included, the processes of a resumed run summed); commit: `config.json` "
+             "`git_commit`; CPU: `config.json` `cpu` (runs made before it was recorded have none).", "",
+             "| stage | domain | method | runs | tasks | seeds | minutes per run | hours in all | commits | CPU |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for g in groups:
+        tasks = "-" if g["stage"] == "pretrain" else ", ".join(g["tasks"])
+        lines.append(f"| {g['stage']} | {g['domain']} | {g['method']} | {g['runs']} | {tasks} | "
+                     f"{', '.join(map(str, g['seeds']))} | {minutes_range(g)} | "
+                     f"{g['hours']:.1f} | {', '.join(g['commits'])} | {'; '.join(g['cpus']) or '-'} |")
+    lines += ["", f"In all: {len(rows)} runs, {hours:.1f} hours of run time.", "", "## Every run", "",
+              "| run | method | commit | minutes |", "|---|---|---|---|",
+              *[f"| {r['run']} | {r['method']} | {r['commit']} | {r['minutes']:.0f} |" for r in rows], ""]
+    (out / "runs.md").write_text("\n".join(lines))
+    return res
 
 
 MMD_MIN_RUNS = 4
@@ -795,7 +879,9 @@ def write_domains_only(out: Path, a: Args, domains: list[str], why: str) -> None
                   "per_task.png"):
         (out / stale).unlink(missing_ok=True)  # an all-task report of fewer runs would be misread as current
     lines = ["# URLB finetuning: aggregates and comparisons", ""] + ([f"**{a.label}**", ""] if a.label else []) + [
-        f"Generated by `{command(a)}`. No report over all tasks: {why}.", "", "## Per domain", "",
+        f"Generated by `{command(a)}`. No report over all tasks: {why}.", "",
+        "Every finished run under --runs, with the commit that trained it and its minutes: [runs.md](runs.md).", "",
+        "## Per domain", "",
         *[f"- [{d}]({d}/report.md)" for d in domains], ""]
     (out / "report.md").write_text("\n".join(lines))
     print("\n".join(lines))
@@ -832,6 +918,9 @@ def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: 
         f"{len(tasks)} task(s): {', '.join(tasks)}. 95% stratified-bootstrap intervals, {a.reps:,} "
         f"replications. The paper's numbers (2M pretraining, 100k finetuning, 12 seeds, 12 tasks) are beside "
         "ours; they are comparable only when the budgets and tasks are the same.", ""]
+    if scope in ("", "all"):
+        lines += ["Every finished run under --runs, with the commit that trained it and its minutes: "
+                  "[runs.md](runs.md).", ""]
     if domains:
         lines += ["## Per domain", "", "Each domain's own report (its aggregates, comparisons and verdicts over its "
                   "tasks, the paper beside it, per task, curves): " + ", ".join(f"[{d}]({d}/report.md)"

@@ -162,3 +162,35 @@ def test_too_few_runs_for_the_relation(tmp_path):
     mmd = json.loads((tmp_path / "out" / "comparisons.json").read_text())["mmd_share"]
     assert mmd["n"] == 1 and "spearman_rho" not in mmd
     assert "the relation is not computed (it needs 4)" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_runs_and_their_cost_cover_every_finished_run(tmp_path):
+    """runs.json lists every run with a done.json (pretraining too, and runs the report leaves out), grouped by
+    stage, domain and method with minute ranges and hour totals recomputed here from the inputs."""
+    minutes = {}
+    for i, (task, method, seed) in enumerate([("walker_stand", "husd_ddpg_lam1000", 0), ("walker_stand", "ddpg", 0),
+                                              ("walker_run", "ddpg", 0), ("quadruped_stand", "ddpg", 1)]):
+        run(tmp_path, method, task, seed, 0.5, lam=1000.0 if method.startswith("husd") else None)
+        d = tmp_path / "finetune" / task / method / f"seed{seed}"
+        minutes[str(d.relative_to(tmp_path))] = 10.0 + 7 * i
+        cfg = json.loads((d / "config.json").read_text()) | {"git_commit": f"{i}" * 40}
+        (d / "config.json").write_text(json.dumps(cfg))
+        (d / "done.json").write_text(json.dumps({"frames": 1000, "time_s": 60 * minutes[str(d.relative_to(tmp_path))]}))
+    pre = pretrain_run(tmp_path, "husd_ddpg_lam1000", "walker", 0, 1000.0, [0.5] * 3, [0.5] * 3)
+    (pre / "done.json").write_text(json.dumps({"frames": 1000, "time_s": 3600.0}))
+    minutes[str(pre.relative_to(tmp_path))] = 60.0
+    run(tmp_path, "cic_ddpg", "walker_stand", 0, 0.5)  # no done.json: unfinished, not listed
+    report(tmp_path, tmp_path / "out", allow_missing=True)
+    saved = json.loads((tmp_path / "out" / "runs.json").read_text())
+    assert {r["run"]: r["minutes"] for r in saved["runs"]} == minutes
+    assert saved["hours"] == pytest.approx(sum(minutes.values()) / 60, abs=0.01)
+    groups = [(g["stage"], g["domain"], g["method"], g["runs"], g["minutes_min"], g["minutes_max"], g["hours"])
+              for g in saved["groups"]]
+    assert groups == [("pretrain", "walker", "HUSD (λ=1000)", 1, 60.0, 60.0, 1.0),
+                      ("finetune", "walker", "HUSD (λ=1000)", 1, 10.0, 10.0, round(10 / 60, 2)),
+                      ("finetune", "walker", "DDPG, no pretraining", 2, 17.0, 24.0, round(41 / 60, 2)),
+                      ("finetune", "quadruped", "DDPG, no pretraining", 1, 31.0, 31.0, round(31 / 60, 2))]
+    assert saved["groups"][2]["commits"] == ["1111111", "2222222"]
+    text = (tmp_path / "out" / "runs.md").read_text()
+    assert "| finetune | walker | DDPG, no pretraining | 2 | walker_run, walker_stand | 0 | 17-24 | 0.7 |" in text
+    assert "[runs.md](runs.md)" in (tmp_path / "out" / "report.md").read_text()
