@@ -29,6 +29,9 @@ RULE = ("A is ahead of B when the 95% interval of the difference A - B lies abov
         "the probability of improvement P(A > B) lies above 0.5; behind when both lie below (below 0, below "
         "0.5); otherwise cannot tell. Both intervals are stratified-bootstrap (rliable) intervals over runs.")
 VERDICTS = ("ahead", "behind", "cannot tell")
+MIN_RUNS = 2
+"""a side with fewer runs than this gets "cannot tell" whatever its intervals: one run has no spread to resample,
+so its bootstrap intervals shrink to the point estimate"""
 Statistic = Literal["iqm", "mean"]
 
 
@@ -93,7 +96,8 @@ def compare(a: np.ndarray, b: np.ndarray, reps: int, seed: int, statistic: Stati
     out = {"difference": [float(aggregate(a, statistic) - aggregate(b, statistic)), *map(float, np.percentile(
         diff, [2.5, 97.5]))], "improvement": [float(probability_of_improvement(a, b)), *map(float, np.percentile(
             poi, [2.5, 97.5]))]}
-    return {**out, "verdict": verdict(out["difference"], out["improvement"])}
+    few = min(len(a), len(b)) < MIN_RUNS
+    return {**out, "verdict": "cannot tell" if few else verdict(out["difference"], out["improvement"])}
 
 
 def mean_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:

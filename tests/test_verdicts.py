@@ -85,6 +85,17 @@ def test_rule():
         verdicts.compare(high, low[:, :1], 10, 0)
 
 
+def test_one_run_a_side_cannot_tell():
+    """One run has no spread to resample: its intervals are the point itself, which would call any difference
+    "ahead"; the rule says "cannot tell" until each side has verdicts.MIN_RUNS runs."""
+    high, low = np.array([[0.9, 0.8], [0.95, 0.85]]), np.array([[0.1, 0.2], [0.15, 0.25]])
+    one = verdicts.compare(high[:1], low, 2000, 0)
+    assert one["difference"][1] > 0 and one["improvement"][1] > 0.5  # the intervals alone would say ahead
+    assert one["verdict"] == "cannot tell"
+    assert verdicts.compare(low, high[:1], 2000, 0)["verdict"] == "cannot tell"
+    assert verdicts.compare(high, low, 2000, 0)["verdict"] == "ahead"  # two runs a side: the rule applies
+
+
 def test_global_generator_is_left_as_it_was():
     np.random.seed(123)  # noqa: NPY002
     want = np.random.random()  # noqa: NPY002
