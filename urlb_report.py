@@ -733,13 +733,13 @@ def run_costs(roots: list[Path]) -> list[dict]:
                 fin = json.loads(done.read_text())
             except (OSError, json.JSONDecodeError) as e:
                 raise ValueError(f"{run}: unreadable config.json or done.json ({e})") from e
-            missing = [k for k in ("exp_name", "env_id", "seed", "mode") if k not in cfg]
+            env_id = str(cfg.get("env_id", "")).lower()
+            if env_id not in urlb_env.TASKS and env_id not in urlb_env.DOMAINS:
+                continue  # not a URLB run (a maze run, say)
+            missing = [k for k in ("exp_name", "seed", "mode") if k not in cfg]
             if missing or "time_s" not in fin:
                 raise ValueError(f"{run}: config.json lacks {missing} or done.json lacks time_s")
             name = str(cfg["exp_name"])
-            env_id = str(cfg["env_id"]).lower()
-            if env_id not in urlb_env.TASKS and env_id not in urlb_env.DOMAINS:
-                continue  # a maze run
             shown = (f"HUSD (λ={float(cfg['mmd_lambda']):g})" if is_husd(name) and "mmd_lambda" in cfg
                      else DISPLAY_NAMES.get(name, name))
             rows.append({"run": str(run.relative_to(root)), "stage": str(cfg["mode"]), "exp_name": name,

@@ -180,6 +180,10 @@ def test_runs_and_their_cost_cover_every_finished_run(tmp_path):
     (pre / "done.json").write_text(json.dumps({"frames": 1000, "time_s": 3600.0}))
     minutes[str(pre.relative_to(tmp_path))] = 60.0
     run(tmp_path, "cic_ddpg", "walker_stand", 0, 0.5)  # no done.json: unfinished, not listed
+    maze = tmp_path / "maze" / "husd" / "seed0"  # not a URLB run: not listed, whatever its files hold
+    maze.mkdir(parents=True)
+    (maze / "config.json").write_text(json.dumps({"env_id": "square_a"}))
+    (maze / "done.json").write_text("{}")
     report(tmp_path, tmp_path / "out", allow_missing=True)
     saved = json.loads((tmp_path / "out" / "runs.json").read_text())
     assert {r["run"]: r["minutes"] for r in saved["runs"]} == minutes
