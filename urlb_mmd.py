@@ -86,14 +86,12 @@ def collect_runs(src_root: Path, dst_root: Path) -> list[Path]:
         for name in ("eval.csv", "done.json"):
             if (src / name).exists():
                 shutil.copy2(src / name, dst / name)
-        if (src / "config.json").exists():
-            copy_config(src / "config.json", dst / "config.json")
         if (src / "scalars.csv").exists():
             shutil.copy2(src / "scalars.csv", dst / "scalars.csv")
         elif any(src.glob("events.out.tfevents.*")):
             (dst / "scalars.csv").write_text(events_scalars_csv(src))
         if (src / "config.json").exists():
-            cfg = json.loads((src / "config.json").read_text())
+            cfg = copy_config(src / "config.json", dst / "config.json")
             last = src / f"snapshot_{cfg.get('num_train_frames')}.pt"
             if cfg.get("mode") == "pretrain" and last.exists():
                 shutil.copy2(last, dst / last.name)
@@ -101,9 +99,10 @@ def collect_runs(src_root: Path, dst_root: Path) -> list[Path]:
     return copied
 
 
-def copy_config(src: Path, dst: Path) -> None:
-    """Copy a run's config.json; a run made with a CPU build of torch (which cannot use CUDA) by a script that
-    recorded the --cuda flag instead of the device gets the device, "cuda": false, and nothing else changes."""
+def copy_config(src: Path, dst: Path) -> dict:
+    """Copy a run's config.json and return it as read; a run made with a CPU build of torch (which cannot use
+    CUDA) by a script that recorded the --cuda flag instead of the device gets the device, "cuda": false, and
+    nothing else changes."""
     text = src.read_text()
     cfg = json.loads(text)
     if cfg.get("cuda") is True and str(cfg.get("versions", {}).get("torch", "")).endswith("+cpu"):
@@ -111,6 +110,7 @@ def copy_config(src: Path, dst: Path) -> None:
         if json.loads(text) != {**cfg, "cuda": False}:
             raise ValueError(f"{src}: could not set its cuda field to the device used")
     dst.write_text(text)
+    return cfg
 
 
 def read_scalars(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
