@@ -174,3 +174,19 @@ def test_committed_runs_record_the_device_they_used():
              if (c := json.loads(p.read_text())).get("versions", {}).get("torch", "").endswith("+cpu")
              and c.get("cuda") is not False]
     assert not wrong, f"{len(wrong)} config.json say cuda where torch had no CUDA: {wrong[:5]}"
+
+
+def test_one_seed_husd_setting_is_stated_as_the_report_computes_it():
+    """docs/urlb.md says every comparison of a HUSD setting with one seed is "cannot tell"; the committed
+    comparisons.json must say so for each such setting, on both scores, and the page must name its seed count."""
+    saved = json.loads((ROOT / "results" / "urlb_reduced" / "comparisons.json").read_text())
+    aggs = json.loads((ROOT / "results" / "urlb_reduced" / "aggregates.json").read_text())
+    page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    report = (ROOT / "results" / "urlb_reduced" / "report.md").read_text()
+    one_seed = [saved["display_names"][m] for m in aggs if f"| {saved['display_names'][m]} | 1 |" in report]
+    assert one_seed, "no one-seed setting in the report: the sentence in docs/urlb.md is stale"
+    for name in one_seed:
+        mine = [c for c in saved["comparisons"] if name in c["name"].split(" vs ")]
+        assert mine and all(c["final"]["verdict"] == c["last_mean"]["verdict"] == "cannot tell" for c in mine), name
+    assert "HUSD at lambda 1000 has one seed on the three tasks" in page and '"cannot tell", as they must be' in page
+    assert one_seed == ["HUSD (λ=1000)"]
