@@ -21,12 +21,13 @@ Writes `OUT/aggregates.json` ({exp_name: {"IQM": [point, low, high], ...}}, norm
 fractions), `OUT/comparisons.json` (the rule, every comparison, the paper's order), `OUT/report.md`,
 `OUT/runs.md` / `OUT/runs.json` (every finished run under --runs, pretraining included, with its commit and
 minutes, and the totals per stage, domain and method),
-`OUT/per_task.md` (Table 4 style: mean return +- standard error per task), `OUT/aggregates.png` (Fig. 1
-style), the learning curves `OUT/curves.png` and `OUT/curves.md` (normalised evaluation return against
-finetuning frames, mean +- standard error over seeds, one panel per task) and `OUT/per_task.png` (each
-task's final normalised return per method: every seed and the mean +- standard error), and prints the
-report. With --labels, the methods of each --runs folder are named "exp_name (label)", so that runs of two
-versions of the code can be set side by side.
+`OUT/per_task.md` (Table 4 style: mean return +- standard error per task, with the uniform random policy's
+return from --random-returns as a reference row), `OUT/aggregates.png` (Fig. 1 style), the learning curves
+`OUT/curves.png` and `OUT/curves.md` (normalised evaluation return against finetuning frames, mean +- standard
+error over seeds, one panel per task) and `OUT/per_task.png` (each task's final normalised return per method:
+every seed and the mean +- standard error; the random policy's mean a dashed line), and prints the report.
+With --labels, the methods of each --runs folder are named "exp_name (label)", so that runs of two versions of
+the code can be set side by side.
 
 A method must have the same seeds on every task: a missing run is an error that names it (or, with
 --allow-missing, the seeds it lacks are dropped for that method, a method with no seed finished on every
@@ -93,6 +94,9 @@ HUSD_LAMBDAS: dict[str, float] = {}
 runs' config.json, so that display() names each setting by its lambda: "HUSD (λ=1000)")"""
 LAST_EVALUATIONS = 3
 """the robustness check scores a run by the mean of its last this many evaluations"""
+RANDOM_RETURNS = "results/urlb_random/random_returns.json"
+"""the committed random-policy returns; a relative path is looked up beside this script when it is not in the
+working directory"""
 
 
 @dataclass
@@ -116,6 +120,9 @@ class Args:
     no seed finished on every task, instead of stopping (the report lists what it dropped)"""
     label: str = ""
     """a note printed on every output, e.g. "REDUCED BUDGET: 6k pretraining frames" """
+    random_returns: str = RANDOM_RETURNS
+    """the uniform random policy's returns per task (`results/urlb_random/measure.py` writes them): a reference
+    row in the per-task table and a line in per_task.png; "none" for neither"""
 
 
 @dataclass
@@ -400,7 +407,29 @@ def aggregates(matrices: dict[str, np.ndarray], reps: int, seed: int) -> dict[st
                 for i, name in enumerate(METRICS)} for m in matrices}
 
 
-def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str]) -> list[str]:
+def random_reference(a: Args, tasks: list[str]) -> dict[str, dict]:
+    """The uniform random policy's return per task of the report ({task: measure.py's row}) from
+    --random-returns, {} with "none"; a task the file lacks is left out."""
+    if a.random_returns == "none":
+        return {}
+    path = Path(a.random_returns)
+    if not path.is_absolute() and not path.exists():
+        path = Path(__file__).resolve().parent / path
+    if not path.is_file():
+        raise FileNotFoundError(f"--random-returns {a.random_returns}: no such file; allowed: the JSON that "
+                                "results/urlb_random/measure.py writes, or none")
+    try:
+        rows = json.loads(path.read_text())
+        return {t: {k: float(rows[t][k]) for k in ("episodes", "mean", "se")} for t in tasks if t in rows}
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ValueError(f"--random-returns {a.random_returns}: not the JSON of results/urlb_random/measure.py "
+                         f"({{task: {{episodes, mean, se, ...}}}}): {e!r}") from None
+
+
+def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str],
+                   random: dict[str, dict] | None = None) -> list[str]:
+    """Table 4 style: each method's final return per task (mean ± standard error over seeds), the paper's row
+    under each method, and last the uniform random policy's return (mean ± standard error over its episodes)."""
     head = "| method | " + " | ".join(tasks) + " |"
     lines, done = [head, "|" + "---|" * (len(tasks) + 1)], []
     for m in by_name(kept):
@@ -415,6 +444,10 @@ def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: 
             cells = ["?" if ref[t] is None else f"{ref[t][0]:.0f} ± {ref[t][1]:.0f}" for t in tasks]
             lines.append(f"| {paper_name(m)} (paper) | " + " | ".join(cells) + " |")
         done.append(m)
+    if random:
+        n = sorted({int(v["episodes"]) for v in random.values()})
+        cells = [f"{random[t]['mean']:.0f} ± {random[t]['se']:.0f}" if t in random else "-" for t in tasks]
+        lines.append(f"| uniform random policy ({'/'.join(map(str, n))} episodes) | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -615,9 +648,9 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
 
 
 def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str], path: Path, label: str,
-                  expert_table: str, order: list[str]) -> None:
+                  expert_table: str, order: list[str], random: dict[str, dict] | None = None) -> None:
     """One panel per task: each method's final normalised return, every seed a dot, mean ± standard error;
-    methods in `order`, top to bottom."""
+    methods in `order`, top to bottom; the random policy's mean return (`random`) a dashed line."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -627,8 +660,9 @@ def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: l
     colours = {m: f"C{i}" for i, m in enumerate(by_name(kept))}
     cols, rows, width = task_grid(len(tasks), 3.2)
     caption = (f"Final evaluation return / expert score ({expert_table} table) per task; small dots: seeds; "
-               "large dot and bar: mean ± standard error over seeds; dotted line: the expert score; methods from the "
-               "highest IQM (top) down.")
+               "large dot and bar: mean ± standard error over seeds; dotted line: the expert score"
+               + ("; dashed line: the uniform random policy's mean return" if random else "")
+               + "; methods from the highest IQM (top) down.")
     text, lines = caption_text(label, caption, width)
     height = (0.35 * len(methods) + 1.0) * rows + 0.18 * lines + 0.3
     scores = {(m, t): np.array([r.final_return for r in results if r.method == m and r.task == t
@@ -647,6 +681,8 @@ def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: l
         ax.set_ylim(-0.6, len(methods) - 0.4)
         ax.set_xlim(0, right)
         ax.axvline(1.0, color="grey", lw=0.8, ls=":")
+        if random and t in random:
+            ax.axvline(random[t]["mean"] / urlb_env.expert_score(t, expert_table), color="grey", lw=0.8, ls="--")
         ax.set_title(t, fontsize=10)
         ax.set_xlabel("normalised return")
         ax.grid(alpha=0.3, axis="x")
@@ -665,7 +701,7 @@ def command(a: Args) -> str:
         parts += ["--tasks", *a.tasks]
     parts += ["--out", a.out]
     d = Args()
-    parts += [f"--{k.replace('_', '-')} {getattr(a, k)}" for k in ("reps", "seed", "expert_table")
+    parts += [f"--{k.replace('_', '-')} {getattr(a, k)}" for k in ("reps", "seed", "expert_table", "random_returns")
               if getattr(a, k) != getattr(d, k)]
     if a.allow_missing:
         parts.append("--allow-missing")
@@ -686,6 +722,7 @@ def main(a: Args) -> dict:
     bad = [t for t in a.tasks if t not in urlb_env.TASKS]
     if bad:
         raise ValueError(f"unknown task(s) {bad}; allowed: {', '.join(urlb_env.TASKS)}")
+    random_reference(a, list(urlb_env.TASKS))  # a bad --random-returns stops here, not after the bootstrap
     results, unfinished = [], []
     HUSD_LAMBDAS.clear()
     for root, label in zip(roots(a), a.labels or [""] * len(roots(a)), strict=True):
@@ -903,6 +940,7 @@ def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: 
     comps = comparisons(matrices, lasts, comparison_pairs(kept, a.labels), tasks, a.reps, a.seed)
     paper = paper_order(matrices, tasks, a.expert_table)
     curves = learning_curves(results, kept, tasks, a.expert_table)
+    random = random_reference(a, tasks)
     out.mkdir(parents=True, exist_ok=True)
     (out / "aggregates.json").write_text(json.dumps(aggs, indent=2) + "\n")
     (out / "comparisons.json").write_text(json.dumps({
@@ -911,7 +949,8 @@ def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: 
         "tasks": tasks, "display_names": {m: display(m) for m in by_name(kept)},
         **({"husd_lambdas": {m: HUSD_LAMBDAS[m] for m in by_name(kept) if m in HUSD_LAMBDAS}}
            if any(m in HUSD_LAMBDAS for m in kept) else {}),
-        "comparisons": comps, "paper": paper, **({"mmd_share": mmd[0]} if mmd and mmd[0]["runs"] else {})},
+        "comparisons": comps, "paper": paper, **({"mmd_share": mmd[0]} if mmd and mmd[0]["runs"] else {}),
+        **({"random_policy": random} if random else {})},
         indent=2) + "\n")
     budget = results[0].frames
     where = {"": "", "all": " over all tasks"}.get(scope, f": {scope}")
@@ -930,18 +969,18 @@ def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: 
                                                                                 for d in domains) + ".", ""]
     lines += [*aggregates_section(aggs, kept), *comparisons_section(comps, tasks), *paper_section(paper),
               *(mmd_section(*mmd) if mmd else []), "## Per task (final return, mean ± standard error over seeds)", "",
-              *per_task_table(results, kept, tasks), ""]
+              *per_task_table(results, kept, tasks, random), ""]
     if notes or unfinished:
         lines += ["## Left out", "", *[f"- {n}" for n in notes], *[f"- {u}" for u in unfinished], ""]
     (out / "report.md").write_text("\n".join(lines))
-    (out / "per_task.md").write_text("\n".join(per_task_table(results, kept, tasks)) + "\n")
+    (out / "per_task.md").write_text("\n".join(per_task_table(results, kept, tasks, random)) + "\n")
     (out / "curves.md").write_text("\n".join([
         "# Learning curves", "", f"Generated by `{command(a)}`: normalised evaluation return (return / expert "
         f"score, {a.expert_table} table) at each evaluation frame, mean ± standard error over seeds.", "",
         *curves_table(curves, tasks)]))
     plot(aggs, out / "aggregates.png", label)
     plot_curves(curves, tasks, out / "curves.png", label, a.expert_table)
-    plot_per_task(results, kept, tasks, out / "per_task.png", label, a.expert_table, by_iqm(aggs))
+    plot_per_task(results, kept, tasks, out / "per_task.png", label, a.expert_table, by_iqm(aggs), random)
     print("\n".join(lines))
     return aggs
 

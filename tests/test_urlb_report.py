@@ -258,3 +258,43 @@ def test_committed_study_verdicts_do_not_hang_on_the_bootstrap_seed():
         assert [(c["final"]["verdict"], c["last_mean"]["verdict"]) for c in comps] == want, f"bootstrap seed {seed}"
         if seed == saved["seed"]:
             assert json.loads(json.dumps(comps)) == saved["comparisons"]
+
+
+def test_urlb_random_policy_reference_row_and_its_errors(tmp_path):
+    grid(tmp_path / "runs")
+    measured = {"walker_stand": {"episodes": 7, "mean": 130.2, "se": 2.6, "min": 1.0, "max": 2.0},
+                "cartpole_swingup": {"episodes": 7, "mean": 1.0, "se": 0.1}}  # a task outside the report: ignored
+    path = tmp_path / "random.json"
+    path.write_text(json.dumps(measured))
+    out = tmp_path / "out"
+    urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(out), reps=100,
+                                      random_returns=str(path)))
+    rows = (out / "per_task.md").read_text().splitlines()
+    tasks = rows[0].strip("| ").split(" | ")[1:]
+    assert sorted(tasks) == ["walker_run", "walker_stand"]
+    cells = {"walker_stand": "130 ± 3", "walker_run": "-"}  # walker_run is not in the file
+    assert rows[-1] == "| uniform random policy (7 episodes) | " + " | ".join(cells[t] for t in tasks) + " |"
+    assert rows[-1] in (out / "report.md").read_text()
+    saved = json.loads((out / "comparisons.json").read_text())
+    assert saved["random_policy"] == {"walker_stand": {k: float(measured["walker_stand"][k])
+                                                       for k in ("episodes", "mean", "se")}}
+    assert f"--random-returns {path}" in (out / "report.md").read_text()
+    urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "none"), reps=100,
+                                      random_returns="none"))
+    assert "random policy" not in (tmp_path / "none" / "per_task.md").read_text()
+    assert "random_policy" not in json.loads((tmp_path / "none" / "comparisons.json").read_text())
+    with pytest.raises(FileNotFoundError, match="--random-returns .*no such file; allowed"):
+        urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "o"), reps=100,
+                                          random_returns=str(tmp_path / "missing.json")))
+    path.write_text(json.dumps({"walker_stand": {"mean": 1.0}}))
+    with pytest.raises(ValueError, match="not the JSON of results/urlb_random/measure.py"):
+        urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "o"), reps=100,
+                                          random_returns=str(path)))
+    assert not (tmp_path / "o").exists()  # stopped before writing anything
+
+
+def test_urlb_default_random_reference_is_the_committed_measurement():
+    committed = json.loads((Path(urlb_report.__file__).parent / urlb_report.RANDOM_RETURNS).read_text())
+    ref = urlb_report.random_reference(urlb_report.Args(), ["walker_stand", "quadruped_stand"])
+    assert ref == {t: {k: float(committed[t][k]) for k in ("episodes", "mean", "se")}
+                   for t in ("walker_stand", "quadruped_stand")}
