@@ -190,3 +190,41 @@ def test_one_seed_husd_setting_is_stated_as_the_report_computes_it():
         assert mine and all(c["final"]["verdict"] == c["last_mean"]["verdict"] == "cannot tell" for c in mine), name
     assert "HUSD at lambda 1000 has one seed on the three tasks" in page and '"cannot tell", as they must be' in page
     assert one_seed == ["HUSD (λ=1000)"]
+
+
+def curves_final_cells(path: Path) -> dict[str, dict[str, str]]:
+    """{task: {method display name: cell}} of the last row of each task's table in a report's curves.md."""
+    out, task, head = {}, None, []
+    for line in path.read_text().splitlines():
+        if line.startswith("### "):
+            task = line[4:].strip()
+        elif line.startswith("| frame |"):
+            head = cells(line)
+        elif task and line.startswith("| ") and "---" not in line:
+            out[task] = dict(zip(head[1:], cells(line)[1:], strict=True))  # the last row wins
+    return out
+
+
+def test_urlb_reduced_score_table_is_the_reports():
+    """docs/urlb.md's table of final normalised returns: one row per method of the committed report, each cell
+    the report's (curves.md's last row, aggregates.json's IQM and OG), and the seed count report.md gives."""
+    folder = ROOT / "results" / "urlb_reduced"
+    lines = (ROOT / "docs" / "urlb.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| method | seeds | walker_stand"))
+    head = cells(lines[start])
+    end = next(i for i in range(start, len(lines)) if not lines[i].startswith("|"))
+    rows = [dict(zip(head, cells(r), strict=True)) for r in lines[start + 2:end]]
+    rows = [r for r in rows if "in the paper" not in r["method"]]
+    names = json.loads((folder / "comparisons.json").read_text())["display_names"]
+    aggs = json.loads((folder / "aggregates.json").read_text())
+    finals = curves_final_cells(folder / "curves.md")
+    report = (folder / "report.md").read_text()
+    tasks = head[2:-2]
+    assert [r["method"] for r in rows] == [names[m] for m in sorted(aggs, key=lambda m: -aggs[m]["IQM"][0])]
+    for r in rows:
+        m = next(k for k, v in names.items() if v == r["method"])
+        assert f"| {r['method']} | {len(r['seeds'].split(', '))} |" in report, r["method"]
+        assert {t: r[t] for t in tasks} == {t: finals[t][r["method"]] for t in tasks}, r["method"]
+        for col, metric in ((head[-2], "IQM"), (head[-1], "OG")):
+            p, lo, hi = aggs[m][metric]
+            assert r[col] == f"{p:.3f} [{lo:.3f}, {hi:.3f}]", (r["method"], metric)
