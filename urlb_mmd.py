@@ -19,6 +19,7 @@ with the maze's ratio at lambda = 15 for reference, from results/maze/square_a/h
 RESULTS (config.json, eval.csv, done.json and scalars.csv; scalars.csv is written from the run's
 TensorBoard events where the run has none of its own; a config.json that holds the --cuda flag where a CPU
 build of torch made the run gets "cuda": false, the device it used), so that a study's runs can be committed.
+It copies nothing when RESULTS holds a different finished run (another done.json) at one of the runs' paths.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import csv
 import json
 import math
 import shutil
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,12 +77,21 @@ def collect_runs(src_root: Path, dst_root: Path) -> list[Path]:
     """Copy every finished run (done.json) below src_root to the same relative path below dst_root: its
     config.json, eval.csv, done.json and scalars.csv, and for a pretraining run its last snapshot
     (snapshot_<num_train_frames>.pt, what finetuning starts from), so that a new finetuning task does not need
-    the pretraining again."""
+    the pretraining again. A run already below dst_root is copied again only when it is the same run (the same
+    done.json); a different finished run there (a new pretraining at a committed run's path) stops the collect
+    before anything is copied, so that a committed run is never overwritten by another."""
     if not src_root.is_dir():
         raise FileNotFoundError(f"--collect {src_root} is not a folder")
+    runs = [done.parent for done in sorted(src_root.rglob("done.json"))]
+    clash = [str(dst_root / src.relative_to(src_root)) for src in runs
+             if (dst_root / src.relative_to(src_root) / "done.json").is_file()
+             and (dst_root / src.relative_to(src_root) / "done.json").read_bytes() != (src / "done.json").read_bytes()]
+    if clash:
+        raise FileExistsError(f"--into already holds a different finished run (another done.json) at {len(clash)} "
+                              f"path(s), nothing copied: {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''}; "
+                              "collect into another folder, or move those runs away first")
     copied = []
-    for done in sorted(src_root.rglob("done.json")):
-        src = done.parent
+    for src in runs:
         dst = dst_root / src.relative_to(src_root)
         dst.mkdir(parents=True, exist_ok=True)
         for name in ("eval.csv", "done.json"):
@@ -319,4 +330,7 @@ def main(a: Args) -> None:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    try:
+        main(tyro.cli(Args))
+    except (FileExistsError, FileNotFoundError) as e:
+        sys.exit(f"error: {e}")

@@ -4,12 +4,17 @@ copy of TensorBoard events into scalars.csv, and sweep.py's --exp-name-suffix (a
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import sweep
 import urlb_mmd
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def write_run(d, lam, space, steps, ent_std, mmd_std, frames, mode="pretrain", exp_name="husd_ddpg_x"):
@@ -156,3 +161,30 @@ def test_husd_takes_the_pilots_lambda_on_urlb_and_15_on_the_maze():
     assert urlb.mmd_lambda == chosen["mmd_lambda"] and maze.mmd_lambda == 15.0
     given, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id="walker", hidden_dim=32, batch_size=64, mmd_lambda=15.0))
     assert given.mmd_lambda == 15.0
+
+
+def test_collect_never_overwrites_a_different_committed_run(tmp_path):
+    """Collecting again copies the same runs again; a new run at a committed run's path (another done.json) stops
+    the collect before anything is copied, and the command says so in one line."""
+    def run(root, seed, time_s):
+        d = root / "pretrain" / "walker" / "cic_ddpg" / f"seed{seed}"
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "config.json").write_text(json.dumps({"exp_name": "cic_ddpg", "mode": "pretrain", "num_train_frames": 10}))
+        (d / "eval.csv").write_text(f"frame\n{time_s}\n")
+        (d / "scalars.csv").write_text("tag,step,value\n")
+        (d / "done.json").write_text(json.dumps({"frames": 10, "time_s": time_s}))
+        return d
+    src, results = tmp_path / "runs", tmp_path / "results"
+    run(src, 0, 1.0)
+    urlb_mmd.collect_runs(src, results)
+    assert urlb_mmd.collect_runs(src, results) == [results / "pretrain" / "walker" / "cic_ddpg" / "seed0"]  # again
+    run(src, 0, 2.0)  # a new pretraining at the committed run's path
+    run(src, 1, 3.0)
+    before = {p: p.read_bytes() for p in results.rglob("*") if p.is_file()}
+    with pytest.raises(FileExistsError, match="different finished run .* nothing copied: .*seed0"):
+        urlb_mmd.collect_runs(src, results)
+    assert {p: p.read_bytes() for p in results.rglob("*") if p.is_file()} == before
+    assert not (results / "pretrain" / "walker" / "cic_ddpg" / "seed1").exists()
+    out = subprocess.run([sys.executable, str(ROOT / "urlb_mmd.py"), "--collect", str(src), "--into", str(results)],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode != 0 and out.stderr.strip().count("\n") == 0 and "nothing copied" in out.stderr
