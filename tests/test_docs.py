@@ -228,3 +228,21 @@ def test_urlb_reduced_score_table_is_the_reports():
         for col, metric in ((head[-2], "IQM"), (head[-1], "OG")):
             p, lo, hi = aggs[m][metric]
             assert r[col] == f"{p:.3f} [{lo:.3f}, {hi:.3f}]", (r["method"], metric)
+
+
+def test_urlb_extension_costs_are_the_runs_files():
+    """The minutes docs/urlb.md quotes for the grid's extension (quadruped, HUSD (λ=1000), walker_walk) are the
+    ranges of the committed runs.json."""
+    runs = json.loads((ROOT / "results" / "urlb_reduced" / "runs.json").read_text())["runs"]
+    ext = [r for r in runs if r["domain"] == "quadruped" or r["exp_name"].endswith("_lam1000")
+           or r["env_id"] == "walker_walk"]
+
+    def span(keep) -> str:
+        m = [r["minutes"] for r in ext if keep(r)]
+        return f"{round(min(m))}-{round(max(m))}"
+    want = (f"pretraining {span(lambda r: r['stage'] == 'pretrain')} minutes, a finetuning run "
+            f"{span(lambda r: r['stage'] == 'finetune' and r['exp_name'] != 'ddpg')} minutes for the pretrained "
+            f"methods, {span(lambda r: r['exp_name'] == 'ddpg' and r['domain'] == 'quadruped')} for the control on "
+            f"quadruped and {span(lambda r: r['exp_name'] == 'ddpg' and r['env_id'] == 'walker_walk')} for the "
+            "control on walker_walk")
+    assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
