@@ -150,6 +150,9 @@ class Share:
     """end-of-training means of TAGS and of the ratio"""
     curve: tuple[np.ndarray, np.ndarray]
     """(frames, ratio) at every log"""
+    run_dir: str | None = None
+    """the run folder its config.json names (where it was trained), which a finetuning run's snapshot_path
+    points into; None when the config has none"""
 
 
 def run_share(run_dir: Path, root: Path) -> Share | None:
@@ -173,7 +176,8 @@ def run_share(run_dir: Path, root: Path) -> Share | None:
     end = {t: float(sc[t][1][sc[t][0] >= last - TAIL * int(cfg["num_train_frames"])].mean()) for t in TAGS}
     end["ratio"] = float(ratio[tail].mean())
     return Share(str(run_dir.relative_to(root)), cfg["exp_name"], cfg["env_id"], int(cfg["seed"]),
-                 float(cfg["mmd_lambda"]), cfg.get("mmd_skill_space", "raw"), last, end, (steps, ratio))
+                 float(cfg["mmd_lambda"]), cfg.get("mmd_skill_space", "raw"), last, end, (steps, ratio),
+                 cfg.get("run_dir"))
 
 
 def find_shares(roots: list[Path], unlogged: list[tuple[str, str]] | None = None) -> list[Share]:

@@ -44,7 +44,7 @@ import sys
 import textwrap
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Literal
 
 import numpy as np
@@ -137,6 +137,9 @@ class RunResult:
     """evaluation return by frame"""
     mmd_lambda: float | None = None
     """a HUSD run's lambda (config.json), None for the other methods"""
+    pretrained_in: str | None = None
+    """the pretraining run folder its snapshot came from (the folder of config.json's snapshot_path, as the
+    training recorded it), None for the control or a config without one"""
 
 
 def read_run(run_dir: Path, label: str = "") -> RunResult | str:
@@ -175,7 +178,9 @@ def read_run(run_dir: Path, label: str = "") -> RunResult | str:
     method = f"{cfg['exp_name']} ({label})" if label else cfg["exp_name"]
     curve = {int(r["frame"]): float(r["episode_reward"]) for r in rows}
     lam = float(cfg["mmd_lambda"]) if is_husd(method) and "mmd_lambda" in cfg else None
-    return RunResult(method, task, int(cfg["seed"]), int(cfg["num_train_frames"]), final_return, run_dir, curve, lam)
+    snap = cfg.get("snapshot_path")
+    return RunResult(method, task, int(cfg["seed"]), int(cfg["num_train_frames"]), final_return, run_dir, curve, lam,
+                     str(PurePosixPath(snap).parent) if snap else None)
 
 
 def collect(root: Path, label: str = "") -> tuple[list[RunResult], list[str]]:
@@ -858,13 +863,16 @@ def mmd_share(results: list[RunResult], a: Args) -> tuple[list[urlb_mmd.Share], 
 
 def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_table: str) -> dict:
     """Per HUSD pretraining run with a logged share: its end-of-training ratio and the mean normalised final
-    score of its finetuning runs (the same exp_name and seed, every task of its domain that the report covers);
+    score of its finetuning runs (the same exp_name and seed, started from its snapshot where both record the
+    folder, every task of its domain that the report covers: a second pretraining of the same seed elsewhere
+    does not take the first one's finetuning);
     Spearman's rho between the two with its exact permutation p-value when there are MMD_MIN_RUNS runs or more."""
     rows = []
     for s in shares:
         tasks = sorted({r.task for r in results if urlb_env.domain_of(r.task) == s.env_id})
         mine = {r.task: r.final_return / urlb_env.expert_score(r.task, expert_table) for r in results
-                if r.method == s.exp_name and r.seed == s.seed and r.task in tasks}
+                if r.method == s.exp_name and r.seed == s.seed and r.task in tasks
+                and (r.pretrained_in is None or s.run_dir is None or r.pretrained_in == s.run_dir)}
         score = float(np.mean([mine[t] for t in tasks])) if tasks and set(mine) == set(tasks) else None
         rows.append({"run": s.run, "exp_name": s.exp_name, "seed": s.seed, "mmd_lambda": s.mmd_lambda,
                      "ratio": round(s.end["ratio"], 6), "tasks": tasks,

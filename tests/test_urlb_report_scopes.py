@@ -155,6 +155,27 @@ def test_mmd_share_beside_the_finetuning_score(tmp_path):
     assert "choice" not in shares and len(shares["runs"]) == 5  # a grid chooses no lambda
 
 
+def test_a_second_pretraining_of_a_seed_does_not_take_the_first_ones_finetuning(tmp_path):
+    """Two pretrainings of HUSD seed 0 in two --runs folders: each share is set beside the finetuning runs that
+    started from its own snapshot (config.json's snapshot_path against the pretraining's run_dir)."""
+    for name, tasks in (("a", ("walker_stand", "walker_run")), ("b", ("walker_walk",))):
+        pre = pretrain_run(tmp_path / name, "husd_ddpg", "walker", 0, 1000.0, [0.2] * 10, [0.4] * 10)
+        cfg = json.loads((pre / "config.json").read_text())
+        (pre / "config.json").write_text(json.dumps({**cfg, "run_dir": f"runs/{name}/pretrain/walker/husd_ddpg/seed0"}))
+        for i, t in enumerate(tasks):
+            run(tmp_path / name, "husd_ddpg", t, 0, 0.3 + 0.2 * i, lam=1000.0)
+            ft = tmp_path / name / "finetune" / t / "husd_ddpg" / "seed0" / "config.json"
+            snap = f"runs/{name}/pretrain/walker/husd_ddpg/seed0/snapshot_1000.pt"
+            ft.write_text(json.dumps({**json.loads(ft.read_text()), "snapshot_path": snap}))
+    urlb_report.main(urlb_report.Args(runs=(str(tmp_path / "a"), str(tmp_path / "b")), out=str(tmp_path / "out"),
+                                      reps=REPS, tasks=("walker_stand", "walker_run")))
+    rows = json.loads((tmp_path / "out" / "comparisons.json").read_text())["mmd_share"]["runs"]
+    assert len(rows) == 2
+    first, second = sorted(rows, key=lambda r: r["finetune_score"] is None)
+    assert first["finetune_score"] == pytest.approx(0.4, rel=1e-5)  # the mean of 0.3 and 0.5, its own runs
+    assert second["finetune_score"] is None  # its one finetuning run (walker_walk) is outside the report's tasks
+
+
 def test_too_few_runs_for_the_relation(tmp_path):
     pretrain_run(tmp_path, "husd_ddpg", "walker", 0, 1000.0, [0.2] * 10, [0.4] * 10)
     run(tmp_path, "husd_ddpg", "walker_stand", 0, 0.5, lam=1000.0)
