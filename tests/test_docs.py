@@ -176,20 +176,36 @@ def test_committed_runs_record_the_device_they_used():
     assert not wrong, f"{len(wrong)} config.json say cuda where torch had no CUDA: {wrong[:5]}"
 
 
-def test_one_seed_husd_setting_is_stated_as_the_report_computes_it():
-    """docs/urlb.md says every comparison of a HUSD setting with one seed is "cannot tell"; the committed
-    comparisons.json must say so for each such setting, on both scores, and the page must name its seed count."""
-    saved = json.loads((ROOT / "results" / "urlb_reduced" / "comparisons.json").read_text())
-    aggs = json.loads((ROOT / "results" / "urlb_reduced" / "aggregates.json").read_text())
+def test_husd_lambda_1000_seeds_and_shares_are_the_reports():
+    """README and docs/urlb.md give HUSD (λ=1000)'s seeds as the committed report has them (its seeds with a run
+    on each of the report's tasks, report.md's count), its pretraining runs' end-of-training MMD shares and
+    finetuning scores as comparisons.json's mmd_share, and, for a single seed, every comparison "cannot tell"."""
+    folder = ROOT / "results" / "urlb_reduced"
+    saved = json.loads((folder / "comparisons.json").read_text())
+    report = (folder / "report.md").read_text()
+    runs = json.loads((folder / "runs.json").read_text())["runs"]
     page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
-    report = (ROOT / "results" / "urlb_reduced" / "report.md").read_text()
-    one_seed = [saved["display_names"][m] for m in aggs if f"| {saved['display_names'][m]} | 1 |" in report]
-    assert one_seed, "no one-seed setting in the report: the sentence in docs/urlb.md is stale"
-    for name in one_seed:
-        mine = [c for c in saved["comparisons"] if name in c["name"].split(" vs ")]
-        assert mine and all(c["final"]["verdict"] == c["last_mean"]["verdict"] == "cannot tell" for c in mine), name
-    assert "HUSD at lambda 1000 has one seed on the three tasks" in page and '"cannot tell", as they must be' in page
-    assert one_seed == ["HUSD (λ=1000)"]
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    seeds = sorted(set.intersection(*({r["seed"] for r in runs if r["exp_name"] == "husd_ddpg_lam1000"
+                                       and r["env_id"] == t and r["stage"] == "finetune"} for t in saved["tasks"])))
+    assert f"| HUSD (λ=1000) | {len(seeds)} |" in report
+    listed = " and ".join([", ".join(map(str, seeds[:-1])), str(seeds[-1])] if len(seeds) > 1 else [str(seeds[0])])
+    count = {1: "one seed", 2: "two seeds", 3: "three seeds"}[len(seeds)]
+    assert f"HUSD at lambda 1000 has {count} on the three tasks (seed{'s' if len(seeds) > 1 else ''} {listed}" in page
+    assert f"(HUSD (λ=1000): seed{'s' if len(seeds) > 1 else ''} {listed})" in page
+    assert f"HUSD (λ=1000), with seed{'s' if len(seeds) > 1 else ''} {listed}." in readme
+    rows = sorted((r for r in saved["mmd_share"]["runs"] if r["exp_name"] == "husd_ddpg_lam1000"),
+                  key=lambda r: r["seed"])
+    assert [r["seed"] for r in rows] == seeds
+    shares = " and ".join([", ".join(f"{r['ratio']:.2f}" for r in rows[:-1]), f"{rows[-1]['ratio']:.2f}"])
+    scores = " and ".join([", ".join(f"{r['finetune_score']:.3f}" for r in rows[:-1]),
+                           f"{rows[-1]['finetune_score']:.3f}"])
+    assert f"MMD shares at the end of training are {shares} (seeds {listed}, `mmd_share.md`)" in page
+    assert f"finetuning runs ({scores})" in page
+    assert f"from {saved['mmd_share']['min_runs']} such runs on" in page
+    if len(seeds) == 1:
+        mine = [c for c in saved["comparisons"] if "HUSD (λ=1000)" in c["name"].split(" vs ")]
+        assert mine and all(c["final"]["verdict"] == c["last_mean"]["verdict"] == "cannot tell" for c in mine)
 
 
 def curves_final_cells(path: Path) -> dict[str, dict[str, str]]:
@@ -246,3 +262,29 @@ def test_urlb_extension_costs_are_the_runs_files():
             f"quadruped and {span(lambda r: r['exp_name'] == 'ddpg' and r['env_id'] == 'walker_walk')} for the "
             "control on walker_walk")
     assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+
+
+def quadruped_finetuning_text(runs: list[dict]) -> str:
+    """The finished quadruped finetuning runs of runs.json, as docs/urlb.md lists them: per method (report order),
+    its seeds and the tasks that have them ("CIC: seeds 0, 1 on quadruped_stand, quadruped_walk; seed 0 on
+    quadruped_run, quadruped_jump")."""
+    tasks = [t for t in urlb_report.urlb_env.TASKS if t.startswith("quadruped_")]
+    mine = [r for r in runs if r["stage"] == "finetune" and r["domain"] == "quadruped"]
+    parts = []
+    for m in urlb_report.by_name({r["exp_name"] for r in mine}):
+        seeds = {t: tuple(sorted(r["seed"] for r in mine if r["exp_name"] == m and r["env_id"] == t)) for t in tasks}
+        groups = sorted({s for s in seeds.values() if s}, key=lambda s: (-len(s), s))
+        text = []
+        for g in groups:
+            on = [t for t in tasks if seeds[t] == g]
+            where = "the four quadruped tasks" if len(on) == len(tasks) else ", ".join(on)
+            text.append(f"seed{'s' if len(g) > 1 else ''} {', '.join(map(str, g))} on {where}")
+        name = next(r["method"] for r in mine if r["exp_name"] == m)
+        parts.append(f"{name}: {'; '.join(text)}")
+    return ". ".join(parts)
+
+
+def test_quadruped_runs_are_listed_as_runs_json_has_them():
+    runs = json.loads((ROOT / "results" / "urlb_reduced" / "runs.json").read_text())["runs"]
+    want = f"The quadruped finetuning runs in the folder (`runs.md`): {quadruped_finetuning_text(runs)}."
+    assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split()), want
