@@ -866,7 +866,8 @@ def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_t
     score of its finetuning runs (the same exp_name and seed, started from its snapshot where both record the
     folder, every task of its domain that the report covers: a second pretraining of the same seed elsewhere
     does not take the first one's finetuning);
-    Spearman's rho between the two with its exact permutation p-value when there are MMD_MIN_RUNS runs or more."""
+    per domain (shares and scores of two domains do not compare), Spearman's rho between the two with its exact
+    permutation p-value when the domain has MMD_MIN_RUNS such runs or more."""
     rows = []
     for s in shares:
         tasks = sorted({r.task for r in results if urlb_env.domain_of(r.task) == s.env_id})
@@ -877,22 +878,28 @@ def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_t
         rows.append({"run": s.run, "exp_name": s.exp_name, "seed": s.seed, "mmd_lambda": s.mmd_lambda,
                      "ratio": round(s.end["ratio"], 6), "tasks": tasks,
                      "finetune_score": None if score is None else round(score, 6)})
-    pairs = [(r["ratio"], r["finetune_score"]) for r in rows if r["finetune_score"] is not None]
-    out = {"runs": rows, "n": len(pairs), "min_runs": MMD_MIN_RUNS}
-    if len(pairs) >= MMD_MIN_RUNS:
-        import itertools
-
-        from scipy.stats import rankdata
-        x, y = (rankdata(v) for v in zip(*pairs, strict=True))
-
-        def rho(yy):
-            return float(np.corrcoef(x, yy)[0, 1])
-
-        r0 = rho(y)
-        perms = [rho(np.array(p)) for p in itertools.permutations(y)] if len(y) <= 8 else None
-        p = None if perms is None else float(np.mean([abs(v) >= abs(r0) - 1e-12 for v in perms]))
-        out |= {"spearman_rho": round(r0, 6), "p_value": None if p is None else round(p, 6)}
+    out = {"runs": rows, "min_runs": MMD_MIN_RUNS, "domains": {}}
+    for domain in sorted({s.env_id for s in shares}):  # shares and scores of different domains do not compare
+        pairs = [(r["ratio"], r["finetune_score"]) for r, s in zip(rows, shares, strict=True)
+                 if s.env_id == domain and r["finetune_score"] is not None]
+        out["domains"][domain] = {"n": len(pairs)} | (spearman_exact(pairs) if len(pairs) >= MMD_MIN_RUNS else {})
     return out
+
+
+def spearman_exact(pairs: list[tuple[float, float]]) -> dict:
+    """Spearman's rho of (x, y) pairs and its exact two-sided permutation p-value (None above 8 pairs)."""
+    import itertools
+
+    from scipy.stats import rankdata
+    x, y = (rankdata(v) for v in zip(*pairs, strict=True))
+
+    def rho(yy):
+        return float(np.corrcoef(x, yy)[0, 1])
+
+    r0 = rho(y)
+    perms = [rho(np.array(p)) for p in itertools.permutations(y)] if len(y) <= 8 else None
+    p = None if perms is None else float(np.mean([abs(v) >= abs(r0) - 1e-12 for v in perms]))
+    return {"spearman_rho": round(r0, 6), "p_value": None if p is None else round(p, 6)}
 
 
 def mmd_section(mmd: dict, unlogged: list[str]) -> list[str]:
@@ -909,13 +916,14 @@ def mmd_section(mmd: dict, unlogged: list[str]) -> list[str]:
             score = "-" if r["finetune_score"] is None else f"{r['finetune_score']:.3f}"
             lines.append(f"| {r['run']} | HUSD (λ={r['mmd_lambda']:g}) | {r['seed']} | {r['ratio']:.3g} | {score} |")
         lines.append("")
-    if "spearman_rho" in mmd:
-        p = "not computed (more than 8 runs)" if mmd["p_value"] is None else f"{mmd['p_value']:.3f}"
-        lines += [f"Spearman's rho between the share and the finetuning score over {mmd['n']} runs: "
-                  f"{mmd['spearman_rho']:+.2f} (exact permutation p = {p}).", ""]
-    else:
-        lines += [f"{mmd['n']} run(s) with both a share and every finetuning run: the relation is not computed "
-                  f"(it needs {mmd['min_runs']}).", ""]
+    for domain, rel in mmd["domains"].items():  # one relation per domain
+        if "spearman_rho" in rel:
+            p = "not computed (more than 8 runs)" if rel["p_value"] is None else f"{rel['p_value']:.3f}"
+            lines += [f"{domain}: Spearman's rho between the share and the finetuning score over {rel['n']} runs: "
+                      f"{rel['spearman_rho']:+.2f} (exact permutation p = {p}).", ""]
+        else:
+            lines += [f"{domain}: {rel['n']} run(s) with both a share and every finetuning run: the relation is not "
+                      f"computed (it needs {mmd['min_runs']}).", ""]
     if unlogged:
         lines += ["Without a logged share (no scalars.csv): " + ", ".join(unlogged) + ".", ""]
     return lines

@@ -146,8 +146,10 @@ def test_mmd_share_beside_the_finetuning_score(tmp_path):
     rho = stats.spearmanr(ratios, want_scores).statistic
     p = stats.permutation_test((ratios, want_scores), lambda x, y: stats.spearmanr(x, y).statistic,
                                permutation_type="pairings", n_resamples=np.inf, alternative="two-sided").pvalue
-    assert mmd["n"] == 5 and mmd["spearman_rho"] == pytest.approx(rho, abs=1e-6)
-    assert mmd["p_value"] == pytest.approx(p, abs=1e-6)
+    rel = mmd["domains"]["walker"]
+    assert list(mmd["domains"]) == ["walker"]
+    assert rel["n"] == 5 and rel["spearman_rho"] == pytest.approx(rho, abs=1e-6)
+    assert rel["p_value"] == pytest.approx(p, abs=1e-6)
     text = (out / "report.md").read_text()
     assert "## HUSD's MMD term and the finetuning outcome" in text
     assert "Without a logged share (no scalars.csv): pretrain/walker/husd_ddpg_lam15/seed0." in text
@@ -181,8 +183,32 @@ def test_too_few_runs_for_the_relation(tmp_path):
     run(tmp_path, "husd_ddpg", "walker_stand", 0, 0.5, lam=1000.0)
     report(tmp_path, tmp_path / "out")
     mmd = json.loads((tmp_path / "out" / "comparisons.json").read_text())["mmd_share"]
-    assert mmd["n"] == 1 and "spearman_rho" not in mmd
-    assert "the relation is not computed (it needs 4)" in (tmp_path / "out" / "report.md").read_text()
+    assert mmd["domains"] == {"walker": {"n": 1}}
+    assert "walker: 1 run(s) with both a share and every finetuning run: the relation is not computed (it needs 4)" \
+        in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_the_relation_is_computed_within_each_domain():
+    """Four walker runs and two quadruped ones: walker's rho is that of its four alone, quadruped's is not
+    computed."""
+    def share(domain, seed, ratio):
+        return urlb_report.urlb_mmd.Share(f"pretrain/{domain}/husd_ddpg/seed{seed}", "husd_ddpg", domain, seed,
+                                          1000.0, "raw", 1000, {"ratio": ratio}, (np.zeros(1), np.zeros(1)))
+
+    def result(task, seed, score):
+        return urlb_report.RunResult("husd_ddpg", task, seed, 1000, score * urlb_env.expert_score(task, "husd"),
+                                     Path("x"), {}, 1000.0)
+    walker = [(0.5, 0.2), (1.0, 0.6), (2.0, 0.4), (4.0, 0.9)]
+    quadruped = [(9.0, 0.1), (8.0, 0.3)]  # pooled with walker's, these would change walker's rho
+    shares = [share("walker", i, r) for i, (r, _) in enumerate(walker)]
+    shares += [share("quadruped", i, r) for i, (r, _) in enumerate(quadruped)]
+    results = [result("walker_stand", i, v) for i, (_, v) in enumerate(walker)]
+    results += [result("quadruped_walk", i, v) for i, (_, v) in enumerate(quadruped)]
+    out = urlb_report.mmd_outcome(shares, results, "husd")
+    want = stats.spearmanr(*zip(*walker, strict=True)).statistic
+    assert out["domains"]["walker"]["n"] == 4
+    assert out["domains"]["walker"]["spearman_rho"] == pytest.approx(want, abs=1e-6)
+    assert out["domains"]["quadruped"] == {"n": 2}
 
 
 def test_runs_and_their_cost_cover_every_finished_run(tmp_path):
