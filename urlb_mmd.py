@@ -82,17 +82,15 @@ def collect_runs(src_root: Path, dst_root: Path) -> list[Path]:
     before anything is copied, so that a committed run is never overwritten by another."""
     if not src_root.is_dir():
         raise FileNotFoundError(f"--collect {src_root} is not a folder")
-    runs = [done.parent for done in sorted(src_root.rglob("done.json"))]
-    clash = [str(dst_root / src.relative_to(src_root)) for src in runs
-             if (dst_root / src.relative_to(src_root) / "done.json").is_file()
-             and (dst_root / src.relative_to(src_root) / "done.json").read_bytes() != (src / "done.json").read_bytes()]
+    runs = {done.parent: dst_root / done.parent.relative_to(src_root) for done in sorted(src_root.rglob("done.json"))}
+    clash = [str(dst) for src, dst in runs.items() if (dst / "done.json").is_file()
+             and (dst / "done.json").read_bytes() != (src / "done.json").read_bytes()]
     if clash:
         raise FileExistsError(f"--into already holds a different finished run (another done.json) at {len(clash)} "
                               f"path(s), nothing copied: {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''}; "
                               "collect into another folder, or move those runs away first")
     copied = []
-    for src in runs:
-        dst = dst_root / src.relative_to(src_root)
+    for src, dst in runs.items():
         dst.mkdir(parents=True, exist_ok=True)
         for name in ("eval.csv", "done.json"):
             if (src / name).exists():

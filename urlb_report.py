@@ -413,8 +413,8 @@ def aggregates(matrices: dict[str, np.ndarray], reps: int, seed: int) -> dict[st
 
 
 def random_reference(a: Args, tasks: list[str]) -> dict[str, dict]:
-    """The uniform random policy's return per task of the report ({task: measure.py's row}) from
-    --random-returns, {} with "none"; a task the file lacks is left out."""
+    """The uniform random policy's return on each of `tasks` that --random-returns has ({task: {episodes, mean,
+    se}}), {} with "none"."""
     if a.random_returns == "none":
         return {}
     path = Path(a.random_returns)
@@ -727,7 +727,7 @@ def main(a: Args) -> dict:
     bad = [t for t in a.tasks if t not in urlb_env.TASKS]
     if bad:
         raise ValueError(f"unknown task(s) {bad}; allowed: {', '.join(urlb_env.TASKS)}")
-    random_reference(a, list(urlb_env.TASKS))  # a bad --random-returns stops here, not after the bootstrap
+    random = random_reference(a, list(urlb_env.TASKS))  # a bad --random-returns stops here, before the bootstrap
     results, unfinished = [], []
     HUSD_LAMBDAS.clear()
     for root, label in zip(roots(a), a.labels or [""] * len(roots(a)), strict=True):
@@ -745,15 +745,16 @@ def main(a: Args) -> dict:
                         command=command(a))
     mmd = mmd_outcome(shares, results, a.expert_table)
     if len(domains) < 2:
-        return write_report(results, unfinished, a, out, mmd=(mmd, unlogged))
+        return write_report(results, unfinished, a, out, random, mmd=(mmd, unlogged))
     # several domains: one full report per domain in OUT/<domain>/, and the one over all tasks in OUT
     per_domain = {}
     for d in domains:
         runs = [r for r in results if urlb_env.domain_of(r.task) == d]
         per_domain[d] = write_report(runs, [u for u in unfinished if f"/{d}_" in u or f"/{d}/" in u], a, out / d,
-                                     scope=d)
+                                     random, scope=d)
     try:
-        aggs = write_report(results, unfinished, a, out, scope="all", domains=per_domain, mmd=(mmd, unlogged))
+        aggs = write_report(results, unfinished, a, out, random, scope="all", domains=per_domain,
+                            mmd=(mmd, unlogged))
     except ValueError as e:
         if not a.allow_missing or "on every task" not in str(e):
             raise
@@ -865,9 +866,9 @@ def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_t
     """Per HUSD pretraining run with a logged share: its end-of-training ratio and the mean normalised final
     score of its finetuning runs (the same exp_name and seed, started from its snapshot where both record the
     folder, every task of its domain that the report covers: a second pretraining of the same seed elsewhere
-    does not take the first one's finetuning);
-    per domain (shares and scores of two domains do not compare), Spearman's rho between the two with its exact
-    permutation p-value when the domain has MMD_MIN_RUNS such runs or more."""
+    does not take the first one's finetuning); per domain (shares and scores of two domains do not compare),
+    Spearman's rho between the two with its exact permutation p-value when the domain has MMD_MIN_RUNS such
+    runs or more."""
     rows = []
     for s in shares:
         tasks = sorted({r.task for r in results if urlb_env.domain_of(r.task) == s.env_id})
@@ -944,19 +945,20 @@ def write_domains_only(out: Path, a: Args, domains: list[str], why: str) -> None
     print("\n".join(lines))
 
 
-def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: Path, scope: str = "",
-                 domains: dict[str, dict] | None = None, mmd: tuple[dict, list[str]] | None = None) -> dict:
-    """The report of these runs into `out` (every output file); `scope` names the domain or "all" when the
-    runs span several domains, `domains` the per-domain aggregates that the all-task report links to, `mmd`
-    the MMD share of the HUSD pretraining runs against their finetuning (mmd_outcome, and the runs without a
-    logged share)."""
+def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: Path, random: dict[str, dict],
+                 scope: str = "", domains: dict[str, dict] | None = None, mmd: tuple[dict, list[str]] | None = None
+                 ) -> dict:
+    """The report of these runs into `out` (every output file); `random` the random policy's returns
+    (random_reference), `scope` names the domain or "all" when the runs span several domains, `domains` the
+    per-domain aggregates that the all-task report links to, `mmd` the MMD share of the HUSD pretraining runs
+    against their finetuning (mmd_outcome, and the runs without a logged share)."""
     matrices, kept, tasks, notes = build_matrices(results, a.expert_table, a.allow_missing)
     aggs = aggregates(matrices, a.reps, a.seed)
     lasts = score_matrices(results, kept, tasks, a.expert_table, last_mean_score)
     comps = comparisons(matrices, lasts, comparison_pairs(kept, a.labels), tasks, a.reps, a.seed)
     paper = paper_order(matrices, tasks, a.expert_table)
     curves = learning_curves(results, kept, tasks, a.expert_table)
-    random = random_reference(a, tasks)
+    random = {t: random[t] for t in tasks if t in random}
     out.mkdir(parents=True, exist_ok=True)
     (out / "aggregates.json").write_text(json.dumps(aggs, indent=2) + "\n")
     (out / "comparisons.json").write_text(json.dumps({

@@ -189,7 +189,10 @@ def test_husd_lambda_1000_seeds_and_shares_are_the_reports():
     seeds = sorted(set.intersection(*({r["seed"] for r in runs if r["exp_name"] == "husd_ddpg_lam1000"
                                        and r["env_id"] == t and r["stage"] == "finetune"} for t in saved["tasks"])))
     assert f"| HUSD (λ=1000) | {len(seeds)} |" in report
-    listed = " and ".join([", ".join(map(str, seeds[:-1])), str(seeds[-1])] if len(seeds) > 1 else [str(seeds[0])])
+    def and_list(items) -> str:  # "0", "0 and 1", "0, 1 and 2"
+        items = list(items)
+        return " and ".join([", ".join(items[:-1]), items[-1]] if len(items) > 1 else items)
+    listed = and_list(map(str, seeds))
     count = {1: "one seed", 2: "two seeds", 3: "three seeds"}[len(seeds)]
     assert f"HUSD at lambda 1000 has {count} on the three tasks (seed{'s' if len(seeds) > 1 else ''} {listed}" in page
     assert f"(HUSD (λ=1000): seed{'s' if len(seeds) > 1 else ''} {listed})" in page
@@ -197,9 +200,8 @@ def test_husd_lambda_1000_seeds_and_shares_are_the_reports():
     rows = sorted((r for r in saved["mmd_share"]["runs"] if r["exp_name"] == "husd_ddpg_lam1000"),
                   key=lambda r: r["seed"])
     assert [r["seed"] for r in rows] == seeds
-    shares = " and ".join([", ".join(f"{r['ratio']:.2f}" for r in rows[:-1]), f"{rows[-1]['ratio']:.2f}"])
-    scores = " and ".join([", ".join(f"{r['finetune_score']:.3f}" for r in rows[:-1]),
-                           f"{rows[-1]['finetune_score']:.3f}"])
+    shares = and_list(f"{r['ratio']:.2f}" for r in rows)
+    scores = and_list(f"{r['finetune_score']:.3f}" for r in rows)
     assert f"MMD shares at the end of training are {shares} (seeds {listed}, `mmd_share.md`)" in page
     assert f"finetuning runs ({scores})" in page
     assert f"from {saved['mmd_share']['min_runs']} such runs on" in page
