@@ -751,7 +751,7 @@ def main(a: Args) -> dict:
     for d in domains:
         runs = [r for r in results if urlb_env.domain_of(r.task) == d]
         per_domain[d] = write_report(runs, [u for u in unfinished if f"/{d}_" in u or f"/{d}/" in u], a, out / d,
-                                     random, scope=d)
+                                     random, scope=d, mmd=mmd_of_domain(mmd, unlogged, d))
     try:
         aggs = write_report(results, unfinished, a, out, random, scope="all", domains=per_domain,
                             mmd=(mmd, unlogged))
@@ -876,8 +876,8 @@ def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_t
                 if r.method == s.exp_name and r.seed == s.seed and r.task in tasks
                 and (r.pretrained_in is None or s.run_dir is None or r.pretrained_in == s.run_dir)}
         score = float(np.mean([mine[t] for t in tasks])) if tasks and set(mine) == set(tasks) else None
-        rows.append({"run": s.run, "exp_name": s.exp_name, "seed": s.seed, "mmd_lambda": s.mmd_lambda,
-                     "ratio": round(s.end["ratio"], 6), "tasks": tasks,
+        rows.append({"run": s.run, "exp_name": s.exp_name, "domain": s.env_id, "seed": s.seed,
+                     "mmd_lambda": s.mmd_lambda, "ratio": round(s.end["ratio"], 6), "tasks": tasks,
                      "finetune_score": None if score is None else round(score, 6)})
     out = {"runs": rows, "min_runs": MMD_MIN_RUNS, "domains": {}}
     for domain in sorted({s.env_id for s in shares}):  # shares and scores of different domains do not compare
@@ -903,13 +903,21 @@ def spearman_exact(pairs: list[tuple[float, float]]) -> dict:
     return {"spearman_rho": round(r0, 6), "p_value": None if p is None else round(p, 6)}
 
 
-def mmd_section(mmd: dict, unlogged: list[str]) -> list[str]:
+def mmd_of_domain(mmd: dict, unlogged: list[str], domain: str) -> tuple[dict, list[str]]:
+    """mmd_outcome's rows and relation for one domain's runs, and the runs of that domain without a share."""
+    return ({"runs": [r for r in mmd["runs"] if r["domain"] == domain], "min_runs": mmd["min_runs"],
+             "domains": {d: rel for d, rel in mmd["domains"].items() if d == domain}},
+            [u for u in unlogged if f"/{domain}/" in f"/{u}"])
+
+
+def mmd_section(mmd: dict, unlogged: list[str], up: str = "") -> list[str]:
+    """The report's MMD section; `up` the path from the report's folder to the one holding mmd_share.md."""
     if not mmd["runs"] and not unlogged:
         return []
     lines = ["## HUSD's MMD term and the finetuning outcome", "",
              "Per HUSD pretraining run: the MMD term's share of the reward at the end of pretraining (std(lambda "
              "r_mmd) / std(r_entropy) over the last 10% of its frames" + ("; curves and spreads in "
-             "[mmd_share.md](mmd_share.md)" if mmd["runs"] else "") + ") and the mean normalised final score of "
+             f"[mmd_share.md]({up}mmd_share.md)" if mmd["runs"] else "") + ") and the mean normalised final score of "
              "its finetuning runs on the report's tasks of its domain.", ""]
     if mmd["runs"]:
         lines += ["| run | setting | seed | share | finetuning score |", "|---|---|---|---|---|"]
@@ -986,7 +994,8 @@ def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: 
                   "tasks, the paper beside it, per task, curves): " + ", ".join(f"[{d}]({d}/report.md)"
                                                                                 for d in domains) + ".", ""]
     lines += [*aggregates_section(aggs, kept), *comparisons_section(comps, tasks), *paper_section(paper),
-              *(mmd_section(*mmd) if mmd else []), "## Per task (final return, mean ± standard error over seeds)", "",
+              *(mmd_section(*mmd, up="" if scope in ("", "all") else "../") if mmd else []),
+              "## Per task (final return, mean ± standard error over seeds)", "",
               *per_task_table(results, kept, tasks, random), ""]
     if notes or unfinished:
         lines += ["## Left out", "", *[f"- {n}" for n in notes], *[f"- {u}" for u in unfinished], ""]

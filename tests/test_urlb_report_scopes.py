@@ -245,3 +245,29 @@ def test_runs_and_their_cost_cover_every_finished_run(tmp_path):
     text = (tmp_path / "out" / "runs.md").read_text()
     assert "| finetune | walker | DDPG, no pretraining | 2 | walker_run, walker_stand | 0 | 17-24 | 0.7 |" in text
     assert "[runs.md](runs.md)" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_each_domain_report_holds_its_own_mmd_share(tmp_path):
+    """Over two domains, OUT/<domain>/comparisons.json and report.md carry the MMD share of that domain's HUSD
+    pretraining runs only (the link to mmd_share.md one folder up); the all-task report keeps every run."""
+    for domain, task, ratio in (("walker", "walker_stand", 2.0), ("quadruped", "quadruped_walk", 5.0)):
+        pretrain_run(tmp_path, "husd_ddpg", domain, 0, 1000.0, [0.2] * 10, [0.2 * ratio] * 10)
+        for seed in (0, 1):
+            run(tmp_path, "husd_ddpg", task, seed, 0.3 + 0.2 * seed, lam=1000.0)
+            run(tmp_path, "ddpg", task, seed, 0.4)
+    pretrain_run(tmp_path, "husd_ddpg_lam15", "quadruped", 0, 15.0, [0.2] * 10, [0.01] * 10).joinpath(
+        "scalars.csv").unlink()
+    out = tmp_path / "out"
+    report(tmp_path, out)
+    top = json.loads((out / "comparisons.json").read_text())["mmd_share"]
+    assert sorted(r["domain"] for r in top["runs"]) == ["quadruped", "walker"]
+    for domain, ratio, score in (("walker", 2.0, 0.3), ("quadruped", 5.0, 0.3)):
+        mine = json.loads((out / domain / "comparisons.json").read_text())["mmd_share"]
+        assert [(r["domain"], r["seed"]) for r in mine["runs"]] == [(domain, 0)]
+        assert mine["runs"][0]["ratio"] == pytest.approx(ratio, rel=1e-5)
+        assert mine["runs"][0]["finetune_score"] == pytest.approx(score, rel=1e-5)
+        assert list(mine["domains"]) == [domain]
+        text = (out / domain / "report.md").read_text()
+        assert "## HUSD's MMD term and the finetuning outcome" in text and "(../mmd_share.md)" in text
+        unlogged = "Without a logged share (no scalars.csv): pretrain/quadruped/husd_ddpg_lam15/seed0."
+        assert (unlogged in text) == (domain == "quadruped")
