@@ -11,6 +11,7 @@ import pytest
 
 import bench
 import maze_report
+import urlb_env
 import urlb_report
 import verdicts
 
@@ -181,8 +182,8 @@ def test_husd_lambda_1000_seeds_and_shares_are_the_reports():
     on each of the report's tasks, report.md's count), its pretraining runs' end-of-training MMD shares and
     finetuning scores as comparisons.json's mmd_share, and, for a single seed, every comparison "cannot tell"."""
     folder = ROOT / "results" / "urlb_reduced"
-    saved = json.loads((folder / "comparisons.json").read_text())
-    report = (folder / "report.md").read_text()
+    saved = json.loads((folder / "walker" / "comparisons.json").read_text())
+    report = (folder / "walker" / "report.md").read_text()
     runs = json.loads((folder / "runs.json").read_text())["runs"]
     page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
     readme = " ".join((ROOT / "README.md").read_text().split())
@@ -199,6 +200,7 @@ def test_husd_lambda_1000_seeds_and_shares_are_the_reports():
     assert f"HUSD (λ=1000), with seed{'s' if len(seeds) > 1 else ''} {listed}." in readme
     rows = sorted((r for r in saved["mmd_share"]["runs"] if r["exp_name"] == "husd_ddpg_lam1000"),
                   key=lambda r: r["seed"])
+    rows = [r for r in rows if r["seed"] in seeds]  # a seed still finetuning has a share and no score yet
     assert [r["seed"] for r in rows] == seeds
     shares = and_list(f"{r['ratio']:.2f}" for r in rows)
     scores = and_list(f"{r['finetune_score']:.3f}" for r in rows)
@@ -223,21 +225,29 @@ def curves_final_cells(path: Path) -> dict[str, dict[str, str]]:
     return out
 
 
-def test_urlb_reduced_score_table_is_the_reports():
-    """docs/urlb.md's table of final normalised returns: one row per method of the committed report, each cell
-    the report's (curves.md's last row, aggregates.json's IQM and OG), and the seed count report.md gives."""
-    folder = ROOT / "results" / "urlb_reduced"
+@pytest.mark.parametrize("domain", ["walker", "quadruped"])
+def test_urlb_reduced_score_table_is_the_reports(domain):
+    """docs/urlb.md's table of final normalised returns on a domain: one row per method of the committed report of
+    that domain, each cell the report's (curves.md's last row, aggregates.json's IQM and OG), and the seed count
+    report.md gives."""
+    folder = ROOT / "results" / "urlb_reduced" / domain
     lines = (ROOT / "docs" / "urlb.md").read_text().splitlines()
-    start = next(i for i, line in enumerate(lines) if line.startswith("| method | seeds | walker_stand"))
+    start = next(i for i, line in enumerate(lines) if line.startswith(f"| method | seeds | {domain}_stand"))
     head = cells(lines[start])
     end = next(i for i in range(start, len(lines)) if not lines[i].startswith("|"))
     rows = [dict(zip(head, cells(r), strict=True)) for r in lines[start + 2:end]]
-    rows = [r for r in rows if "in the paper" not in r["method"]]
+    paper = [r for r in rows if " in the paper" in r["method"]]
+    rows = [r for r in rows if r not in paper]
+    tasks = head[2:-2]
+    for r in paper:  # "HUSD in the paper (Table 4 / expert score, ...)": the paper's means / the same expert scores
+        m = next(k for k, v in urlb_report.DISPLAY_NAMES.items() if r["method"].startswith(f"{v} in the paper"))
+        table4 = urlb_report.PAPER_TABLE4[m]
+        assert {t: r[t] for t in tasks} == {t: f"{table4[t][0] / urlb_env.expert_score(t, 'husd'):.3f}"
+                                            for t in tasks}, r["method"]
     names = json.loads((folder / "comparisons.json").read_text())["display_names"]
     aggs = json.loads((folder / "aggregates.json").read_text())
     finals = curves_final_cells(folder / "curves.md")
     report = (folder / "report.md").read_text()
-    tasks = head[2:-2]
     assert [r["method"] for r in rows] == [names[m] for m in sorted(aggs, key=lambda m: -aggs[m]["IQM"][0])]
     for r in rows:
         m = next(k for k, v in names.items() if v == r["method"])
@@ -289,4 +299,21 @@ def quadruped_finetuning_text(runs: list[dict]) -> str:
 def test_quadruped_runs_are_listed_as_runs_json_has_them():
     runs = json.loads((ROOT / "results" / "urlb_reduced" / "runs.json").read_text())["runs"]
     want = f"The quadruped finetuning runs in the folder (`runs.md`): {quadruped_finetuning_text(runs)}."
+    assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split()), want
+
+
+def test_quadruped_cost_is_the_runs_files():
+    """docs/urlb.md's cost of quadruped (so far, and the full grid at the median minutes of its runs so far) is
+    computed from the committed runs.json."""
+    import statistics
+    runs = [r for r in json.loads((ROOT / "results" / "urlb_reduced" / "runs.json").read_text())["runs"]
+            if r["domain"] == "quadruped"]
+    pre = statistics.median(r["minutes"] for r in runs if r["stage"] == "pretrain")
+    fine = statistics.median(r["minutes"] for r in runs if r["stage"] == "finetune" and r["exp_name"] != "ddpg")
+    ctrl = statistics.median(r["minutes"] for r in runs if r["exp_name"] == "ddpg")
+    full = 12 * ctrl + 5 * (3 * pre + 12 * fine)
+    want = (f"The {len(runs)} quadruped runs so far took {sum(r['minutes'] for r in runs) / 60:.1f} hours of one core; "
+            f"at their median minutes (pretraining {pre:.0f}, finetuning {fine:.0f} for a pretrained method and "
+            f"{ctrl:.0f} for the control) the full quadruped grid, the control's 12 finetuning runs and each of the "
+            f"five methods' 3 pretrainings and 12 finetunings, takes about {full / 60:.0f} hours of one core")
     assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split()), want

@@ -241,10 +241,15 @@ def test_urlb_paper_order():
 STUDY = Path(__file__).resolve().parents[1] / "results" / "urlb_reduced"
 
 
-def test_committed_study_verdicts_do_not_hang_on_the_bootstrap_seed():
+# the reduced study's reports: one per domain, and the one over all tasks
+STUDY_REPORTS = [STUDY / d for d in ("walker", "quadruped")] + [STUDY]
+
+
+@pytest.mark.parametrize("report", STUDY_REPORTS, ids=lambda p: p.name)
+def test_committed_study_verdicts_do_not_hang_on_the_bootstrap_seed(report):
     """The reduced study's verdicts are the same for bootstrap seeds 0-4, on both scores; and the committed
     comparisons.json is what the code computes from the committed runs."""
-    saved = json.loads((STUDY / "comparisons.json").read_text())
+    saved = json.loads((report / "comparisons.json").read_text())
     results, _ = urlb_report.collect(STUDY)
     results = [r for r in results if r.task in saved["tasks"]]  # the tasks the report covers (its --tasks)
     finals, kept, tasks, _ = urlb_report.build_matrices(results, saved["expert_table"], True)
