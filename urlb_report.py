@@ -635,7 +635,8 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
         ax = axes[k // cols][k % cols]
         for i, m in enumerate(methods):
             frames, mean, se, n = curves[(m, t)]
-            line, = ax.plot(frames / 1000, mean, marker="o", ms=3, color=f"C{i}", label=f"{display(m)} ({n} seeds)")
+            seeds = f"{n} seed" + ("s" if n != 1 else "")
+            line, = ax.plot(frames / 1000, mean, marker="o", ms=3, color=f"C{i}", label=f"{display(m)} ({seeds})")
             if n > 1:
                 ax.fill_between(frames / 1000, mean - se, mean + se, color=line.get_color(), alpha=0.2)
         ax.set_title(t, fontsize=10)
