@@ -317,3 +317,17 @@ def test_quadruped_cost_is_the_runs_files():
             f"{ctrl:.0f} for the control) the full quadruped grid, the control's 12 finetuning runs and each of the "
             f"five methods' 3 pretrainings and 12 finetunings, takes about {full / 60:.0f} hours of one core")
     assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split()), want
+
+
+def test_urlb_reduced_paper_order_table_is_the_reports():
+    """docs/urlb.md's per-task order of the methods beside the paper's Table 4: each row is walker/report.md's
+    ("Beside the paper's Table 4"), HUSD (λ=15) shown as HUSD."""
+    def table(lines: list[str], head: str) -> list[list[str]]:
+        start = next(i for i, line in enumerate(lines) if line.startswith(head))
+        end = next(i for i in range(start, len(lines)) if not lines[i].startswith("|"))
+        return [cells(r) for r in lines[start + 2:end]]
+    report = (ROOT / "results" / "urlb_reduced" / "walker" / "report.md").read_text().replace("HUSD (λ=15)", "HUSD")
+    want = table(report.splitlines(), "| task | here | the paper | pairs in the same order |")
+    got = table((ROOT / "docs" / "urlb.md").read_text().splitlines(),
+                "| task | here | the paper's Table 4 | pairs in the same order |")
+    assert got == want
