@@ -342,8 +342,8 @@ def comparisons(finals: dict[str, np.ndarray], lasts: dict[str, np.ndarray], pai
     for a, b in pairs:
         final = verdicts.compare(finals[a], finals[b], reps, seed)
         last = verdicts.compare(lasts[a], lasts[b], reps, seed)
-        per_task = {t: dict(zip(("difference", "se"), verdicts.mean_difference(finals[a][:, i], finals[b][:, i]),
-                                strict=True)) for i, t in enumerate(tasks)}
+        per_task = {t: dict(zip(("difference", "se"), mean_difference(finals[a][:, i], finals[b][:, i]), strict=True))
+                    for i, t in enumerate(tasks)}
         out.append({"name": f"{display(a)} vs {display(b)}", "a": a, "b": b, "final": final, "last_mean": last,
                     "verdicts_differ": final["verdict"] != last["verdict"], "per_task": per_task})
     return out
@@ -374,7 +374,7 @@ def paper_order(finals: dict[str, np.ndarray], tasks: list[str], expert_table: s
             for m in methods:
                 if m == f or is_husd(m):
                     continue
-                d = verdicts.mean_difference(finals[f][:, i], finals[m][:, i])
+                d = mean_difference(finals[f][:, i], finals[m][:, i])
                 pf, pm = paper_of(f), paper_of(m)
                 p = [pf[0] - pm[0], math.hypot(pf[1], pm[1])] if pf is not None and pm is not None else None
                 order = "?" if p is None else "same" if d[0] * p[0] > 0 else "reversed" if d[0] * p[0] < 0 else "tied"
@@ -472,6 +472,18 @@ COMPARISON_COLUMNS = ("comparison", "IQM difference [95% CI]", "P(A > B) [95% CI
                                                                   "verdict")))
 
 
+def mean_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float | None]:
+    """verdicts.mean_difference with None for the standard error a side with one run does not have (JSON has no
+    nan)."""
+    d, se = verdicts.mean_difference(a, b)
+    return d, None if math.isnan(se) else se
+
+
+def difference_cell(d: float, se: float | None) -> str:
+    """A difference of means and its standard error, `+0.019 ± 0.015`; `+0.363 (one seed a side)` without one."""
+    return f"{d:+.3f} ± {se:.3f}" if se is not None else f"{d:+.3f} (one seed a side)"
+
+
 def comparison_cells(c: dict) -> dict[str, str]:
     """One comparison of comparisons.json as the cells of report.md's table, by column (the docs quote them)."""
     values = [c["name"]]
@@ -494,8 +506,8 @@ def comparisons_section(comps: list[dict], tasks: list[str]) -> list[str]:
     lines += ["", "### Per task: difference of the final means ± its standard error", "",
               "| comparison | " + " | ".join(tasks) + " |", "|" + "---|" * (len(tasks) + 1)]
     for c in comps:
-        lines.append(f"| {c['name']} | " + " | ".join(f"{c['per_task'][t]['difference']:+.3f} ± "
-                                                     f"{c['per_task'][t]['se']:.3f}" for t in tasks) + " |")
+        lines.append(f"| {c['name']} | " + " | ".join(difference_cell(c["per_task"][t]["difference"],
+                                                                     c["per_task"][t]["se"]) for t in tasks) + " |")
     return [*lines, ""]
 
 
@@ -517,7 +529,7 @@ def paper_section(paper: dict[str, dict]) -> list[str]:
         lines += ["", "HUSD against each method, difference of the normalised means ± its standard error, here and in "
                   "the paper (every HUSD setting here against the paper's HUSD):", "",
                   "| task | comparison | here | the paper | order |", "|---|---|---|---|---|"]
-        lines += [f"| {t} | {display(f['a'])} vs {display(f['b'])} | {f['ours'][0]:+.3f} ± {f['ours'][1]:.3f} | "
+        lines += [f"| {t} | {display(f['a'])} vs {display(f['b'])} | {difference_cell(*f['ours'])} | "
                   f"{f['paper'][0]:+.3f} ± {f['paper'][1]:.3f} | {f['order']} |" for t, f in focus]
     return [*lines, ""]
 

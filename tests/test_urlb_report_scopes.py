@@ -271,3 +271,23 @@ def test_each_domain_report_holds_its_own_mmd_share(tmp_path):
         assert "## HUSD's MMD term and the finetuning outcome" in text and "(../mmd_share.md)" in text
         unlogged = "Without a logged share (no scalars.csv): pretrain/quadruped/husd_ddpg_lam15/seed0."
         assert (unlogged in text) == (domain == "quadruped")
+
+
+def test_a_one_seed_side_has_no_standard_error_and_the_json_stays_json(tmp_path):
+    """The control with one seed against CIC with two: the per-task difference of the means has no standard error
+    (null in comparisons.json, which holds no NaN; "(one seed a side)" in report.md), and no verdict either way."""
+    for t in ("quadruped_stand", "quadruped_walk"):
+        for s in (0, 1):
+            run(tmp_path, "cic_ddpg", t, s, 0.8 + 0.05 * s)
+        run(tmp_path, "ddpg", t, 0, 0.3)
+    out = tmp_path / "out"
+    report(tmp_path, out)
+
+    def no_nan(c):
+        raise ValueError(f"{c} in comparisons.json")
+    saved = json.loads((out / "comparisons.json").read_text(), parse_constant=no_nan)
+    (c,) = saved["comparisons"]
+    assert c["per_task"]["quadruped_stand"] == {"difference": pytest.approx(0.825 - 0.3), "se": None}
+    assert c["final"]["verdict"] == "cannot tell"
+    assert "| CIC vs DDPG, no pretraining | +0.525 (one seed a side) | +0.525 (one seed a side) |" in \
+        (out / "report.md").read_text()
