@@ -893,9 +893,9 @@ def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_t
                      "mmd_lambda": s.mmd_lambda, "ratio": round(s.end["ratio"], 6), "tasks": tasks,
                      "finetune_score": None if score is None else round(score, 6)})
     out = {"runs": rows, "min_runs": MMD_MIN_RUNS, "domains": {}}
-    for domain in sorted({s.env_id for s in shares}):  # shares and scores of different domains do not compare
-        pairs = [(r["ratio"], r["finetune_score"]) for r, s in zip(rows, shares, strict=True)
-                 if s.env_id == domain and r["finetune_score"] is not None]
+    for domain in sorted({r["domain"] for r in rows}):  # shares and scores of different domains do not compare
+        pairs = [(r["ratio"], r["finetune_score"]) for r in rows
+                 if r["domain"] == domain and r["finetune_score"] is not None]
         out["domains"][domain] = {"n": len(pairs)} | (spearman_exact(pairs) if len(pairs) >= MMD_MIN_RUNS else {})
     return out
 

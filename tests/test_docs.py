@@ -225,17 +225,21 @@ def curves_final_cells(path: Path) -> dict[str, dict[str, str]]:
     return out
 
 
+def table_rows(lines: list[str], head: str) -> list[list[str]]:
+    """The cells of the first table whose header line starts with `head`: the header, then each row below the rule."""
+    start = next(i for i, line in enumerate(lines) if line.startswith(head))
+    end = next(i for i in range(start, len(lines)) if not lines[i].startswith("|"))
+    return [cells(lines[start]), *(cells(r) for r in lines[start + 2:end])]
+
+
 @pytest.mark.parametrize("domain", ["walker", "quadruped"])
 def test_urlb_reduced_score_table_is_the_reports(domain):
     """docs/urlb.md's table of final normalised returns on a domain: one row per method of the committed report of
     that domain, each cell the report's (curves.md's last row, aggregates.json's IQM and OG), and the seed count
     report.md gives."""
     folder = ROOT / "results" / "urlb_reduced" / domain
-    lines = (ROOT / "docs" / "urlb.md").read_text().splitlines()
-    start = next(i for i, line in enumerate(lines) if line.startswith(f"| method | seeds | {domain}_stand"))
-    head = cells(lines[start])
-    end = next(i for i in range(start, len(lines)) if not lines[i].startswith("|"))
-    rows = [dict(zip(head, cells(r), strict=True)) for r in lines[start + 2:end]]
+    head, *body = table_rows((ROOT / "docs" / "urlb.md").read_text().splitlines(), f"| method | seeds | {domain}_stand")
+    rows = [dict(zip(head, r, strict=True)) for r in body]
     paper = [r for r in rows if " in the paper" in r["method"]]
     rows = [r for r in rows if r not in paper]
     tasks = head[2:-2]
@@ -322,12 +326,8 @@ def test_quadruped_cost_is_the_runs_files():
 def test_urlb_reduced_paper_order_table_is_the_reports():
     """docs/urlb.md's per-task order of the methods beside the paper's Table 4: each row is walker/report.md's
     ("Beside the paper's Table 4"), HUSD (λ=15) shown as HUSD."""
-    def table(lines: list[str], head: str) -> list[list[str]]:
-        start = next(i for i, line in enumerate(lines) if line.startswith(head))
-        end = next(i for i in range(start, len(lines)) if not lines[i].startswith("|"))
-        return [cells(r) for r in lines[start + 2:end]]
     report = (ROOT / "results" / "urlb_reduced" / "walker" / "report.md").read_text().replace("HUSD (λ=15)", "HUSD")
-    want = table(report.splitlines(), "| task | here | the paper | pairs in the same order |")
-    got = table((ROOT / "docs" / "urlb.md").read_text().splitlines(),
-                "| task | here | the paper's Table 4 | pairs in the same order |")
+    want = table_rows(report.splitlines(), "| task | here | the paper | pairs in the same order |")[1:]
+    got = table_rows((ROOT / "docs" / "urlb.md").read_text().splitlines(),
+                     "| task | here | the paper's Table 4 | pairs in the same order |")[1:]
     assert got == want
