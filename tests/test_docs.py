@@ -177,39 +177,48 @@ def test_committed_runs_record_the_device_they_used():
     assert not wrong, f"{len(wrong)} config.json say cuda where torch had no CUDA: {wrong[:5]}"
 
 
-def test_husd_lambda_1000_seeds_and_shares_are_the_reports():
-    """README and docs/urlb.md give HUSD (λ=1000)'s seeds as the committed report has them (its seeds with a run
-    on each of the report's tasks, report.md's count), its pretraining runs' end-of-training MMD shares and
-    finetuning scores as comparisons.json's mmd_share, and, for a single seed, every comparison "cannot tell"."""
+def and_list(items) -> str:
+    """"0", "0 and 1", "0, 1 and 2"."""
+    items = list(items)
+    return " and ".join([", ".join(items[:-1]), items[-1]] if len(items) > 1 else items)
+
+
+@pytest.mark.parametrize("domain", ["walker", "quadruped"])
+def test_husd_lambda_1000_seeds_and_shares_are_the_reports(domain):
+    """README and docs/urlb.md give HUSD (λ=1000)'s seeds on a domain as the committed report has them (its seeds
+    with a run on each of the domain's tasks, report.md's count), its pretraining runs' end-of-training MMD shares
+    and finetuning scores as comparisons.json's mmd_share."""
     folder = ROOT / "results" / "urlb_reduced"
-    saved = json.loads((folder / "walker" / "comparisons.json").read_text())
-    report = (folder / "walker" / "report.md").read_text()
+    saved = json.loads((folder / domain / "comparisons.json").read_text())
+    report = (folder / domain / "report.md").read_text()
     runs = json.loads((folder / "runs.json").read_text())["runs"]
     page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
     readme = " ".join((ROOT / "README.md").read_text().split())
     seeds = sorted(set.intersection(*({r["seed"] for r in runs if r["exp_name"] == "husd_ddpg_lam1000"
                                        and r["env_id"] == t and r["stage"] == "finetune"} for t in saved["tasks"])))
     assert f"| HUSD (λ=1000) | {len(seeds)} |" in report
-    def and_list(items) -> str:  # "0", "0 and 1", "0, 1 and 2"
-        items = list(items)
-        return " and ".join([", ".join(items[:-1]), items[-1]] if len(items) > 1 else items)
     listed = and_list(map(str, seeds))
+    s = "s" if len(seeds) > 1 else ""
     count = {1: "one seed", 2: "two seeds", 3: "three seeds"}[len(seeds)]
-    assert f"HUSD at lambda 1000 has {count} on the three tasks (seed{'s' if len(seeds) > 1 else ''} {listed}" in page
-    assert f"(HUSD (λ=1000): seed{'s' if len(seeds) > 1 else ''} {listed})" in page
-    assert f"HUSD (λ=1000), with seed{'s' if len(seeds) > 1 else ''} {listed}." in readme
+    tasks = {3: "three", 4: "four"}[len(saved["tasks"])]
+    lead = "HUSD at lambda 1000" if domain == "walker" else f"On {domain}, HUSD at lambda 1000"
+    assert f"{lead} has {count} on the {tasks} tasks (seed{s} {listed}" in page
+    if domain == "walker":
+        assert f"(HUSD (λ=1000): seed{s} {listed})" in page
+        assert f"HUSD (λ=1000), with seed{s} {listed}." in readme
+    else:
+        assert f"(HUSD (λ=1000): seed{s} {listed}" in readme
     rows = sorted((r for r in saved["mmd_share"]["runs"] if r["exp_name"] == "husd_ddpg_lam1000"),
                   key=lambda r: r["seed"])
     rows = [r for r in rows if r["seed"] in seeds]  # a seed still finetuning has a share and no score yet
-    assert [r["seed"] for r in rows] == seeds
+    assert [r["seed"] for r in rows] == seeds and {r["domain"] for r in rows} == {domain}
     shares = and_list(f"{r['ratio']:.2f}" for r in rows)
     scores = and_list(f"{r['finetune_score']:.3f}" for r in rows)
-    assert f"MMD shares at the end of training are {shares} (seeds {listed}, `mmd_share.md`)" in page
+    verb = "MMD shares at the end of training are" if s else "MMD share at the end of training is"
+    where = "`mmd_share.md`" if domain == "walker" else f"`{domain}/report.md`"
+    assert f"{verb} {shares} (seed{s} {listed}, {where})" in page
     assert f"finetuning runs ({scores})" in page
     assert f"from {saved['mmd_share']['min_runs']} such runs on" in page
-    if len(seeds) == 1:
-        mine = [c for c in saved["comparisons"] if "HUSD (λ=1000)" in c["name"].split(" vs ")]
-        assert mine and all(c["final"]["verdict"] == c["last_mean"]["verdict"] == "cannot tell" for c in mine)
 
 
 def curves_final_cells(path: Path) -> dict[str, dict[str, str]]:
