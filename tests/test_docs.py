@@ -208,6 +208,9 @@ def test_husd_lambda_1000_seeds_and_shares_are_the_reports(domain):
         assert f"HUSD (λ=1000), with seed{s} {listed}." in readme
     else:
         assert f"(HUSD (λ=1000): seed{s} {listed}" in readme
+        walker = [r["ratio"] for r in json.loads((folder / "walker" / "comparisons.json").read_text())["mmd_share"]
+                  ["runs"] if r["exp_name"] == "husd_ddpg_lam1000"]
+        assert f"against {min(walker):.2f} to {max(walker):.2f} on walker at the same lambda" in page
     rows = sorted((r for r in saved["mmd_share"]["runs"] if r["exp_name"] == "husd_ddpg_lam1000"),
                   key=lambda r: r["seed"])
     rows = [r for r in rows if r["seed"] in seeds]  # a seed still finetuning has a share and no score yet
