@@ -480,8 +480,9 @@ def mean_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float | None]:
 
 
 def difference_cell(d: float, se: float | None) -> str:
-    """A difference of means and its standard error, `+0.019 ± 0.015`; `+0.363 (one seed a side)` without one."""
-    return f"{d:+.3f} ± {se:.3f}" if se is not None else f"{d:+.3f} (one seed a side)"
+    """A difference of means and its standard error, `+0.019 ± 0.015`; without one (a side with a single seed),
+    `+0.363 (a side with one seed: no SE)`."""
+    return f"{d:+.3f} ± {se:.3f}" if se is not None else f"{d:+.3f} (a side with one seed: no SE)"
 
 
 def comparison_cells(c: dict) -> dict[str, str]:

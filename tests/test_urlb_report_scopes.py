@@ -275,7 +275,8 @@ def test_each_domain_report_holds_its_own_mmd_share(tmp_path):
 
 def test_a_one_seed_side_has_no_standard_error_and_the_json_stays_json(tmp_path):
     """The control with one seed against CIC with two: the per-task difference of the means has no standard error
-    (null in comparisons.json, which holds no NaN; "(one seed a side)" in report.md), and no verdict either way."""
+    (null in comparisons.json, which holds no NaN; "(a side with one seed: no SE)" in report.md), and no verdict
+    either way."""
     for t in ("quadruped_stand", "quadruped_walk"):
         for s in (0, 1):
             run(tmp_path, "cic_ddpg", t, s, 0.8 + 0.05 * s)
@@ -289,5 +290,5 @@ def test_a_one_seed_side_has_no_standard_error_and_the_json_stays_json(tmp_path)
     (c,) = saved["comparisons"]
     assert c["per_task"]["quadruped_stand"] == {"difference": pytest.approx(0.825 - 0.3), "se": None}
     assert c["final"]["verdict"] == "cannot tell"
-    assert "| CIC vs DDPG, no pretraining | +0.525 (one seed a side) | +0.525 (one seed a side) |" in \
-        (out / "report.md").read_text()
+    cell = "+0.525 (a side with one seed: no SE)"
+    assert f"| CIC vs DDPG, no pretraining | {cell} | {cell} |" in (out / "report.md").read_text()
