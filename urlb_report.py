@@ -297,10 +297,14 @@ def husd_lambdas(results: list[RunResult]) -> dict[str, float]:
 
 def display(method: str) -> str:
     """A method's name in tables and figures: DISPLAY_NAMES of its exp_name, a HUSD setting named by its lambda
-    (HUSD_LAMBDAS), its --labels label kept."""
+    (HUSD_LAMBDAS), its --labels label kept. A suffixed setting at the lambda of another setting (husd_ddpg_lam15
+    beside husd_ddpg at 15) is named by its exp_name too, so that no two rows share a name."""
     name, sep, label = method.partition(" (")
     if method in HUSD_LAMBDAS:
-        shown = f"HUSD (λ={HUSD_LAMBDAS[method]:g})"
+        lam = HUSD_LAMBDAS[method]
+        twin = any(m != method and m.partition(" (")[2] == label and v == lam and m.partition(" (")[0] < name
+                   for m, v in HUSD_LAMBDAS.items())
+        shown = f"HUSD (λ={lam:g}, {name})" if twin else f"HUSD (λ={lam:g})"
     else:
         shown = DISPLAY_NAMES.get(name, name)
     return shown + (f" ({label}" if sep else "")

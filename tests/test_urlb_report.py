@@ -221,6 +221,16 @@ def test_urlb_comparison_pairs():
     assert urlb_report.display("husd_ddpg_lam100") == "husd_ddpg_lam100"
 
 
+def test_urlb_display_same_lambda(monkeypatch):
+    """Two HUSD settings trained at one lambda get two names: the first exp_name the plain one, the other its
+    exp_name beside the lambda; a setting at another lambda, or in another labelled folder, keeps the plain one."""
+    monkeypatch.setattr(urlb_report, "HUSD_LAMBDAS", {"husd_ddpg": 15.0, "husd_ddpg_lam15": 15.0,
+                                                      "husd_ddpg_lam1000": 1000.0, "husd_ddpg_lam15 (new)": 15.0})
+    names = {m: urlb_report.display(m) for m in urlb_report.HUSD_LAMBDAS}
+    assert names == {"husd_ddpg": "HUSD (λ=15)", "husd_ddpg_lam15": "HUSD (λ=15, husd_ddpg_lam15)",
+                     "husd_ddpg_lam1000": "HUSD (λ=1000)", "husd_ddpg_lam15 (new)": "HUSD (λ=15) (new)"}
+
+
 def test_urlb_paper_order():
     """Per task, the order here and in Table 4 over the methods both have, normalised by the same expert score."""
     finals = {"husd_ddpg": np.array([[0.90, 0.50], [0.92, 0.52]]), "cic_ddpg": np.array([[0.95, 0.60], [0.97, 0.62]]),
