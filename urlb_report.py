@@ -339,14 +339,17 @@ def comparison_pairs(methods, labels: tuple[str, ...] = ()) -> list[tuple[str, s
 
 def comparisons(finals: dict[str, np.ndarray], lasts: dict[str, np.ndarray], pairs: list[tuple[str, str]],
                 tasks: list[str], reps: int, seed: int) -> list[dict]:
-    """Every pair by the verdict rule on the final scores and on the mean of the last evaluations, and the
-    per-task difference of the final means with its standard error. Each pair is seeded on its own, so its
-    intervals do not change when other methods join the report."""
+    """Every pair by the verdict rule on the final scores and on the mean of the last evaluations, and per task
+    the difference of the final means with its standard error and the verdict rule on that task's final scores
+    alone (`by_rule`: the difference of the means, P(A > B), their intervals over runs, the verdict). Each pair
+    is seeded on its own, so its intervals do not change when other methods join the report."""
     out = []
     for a, b in pairs:
         final = verdicts.compare(finals[a], finals[b], reps, seed)
         last = verdicts.compare(lasts[a], lasts[b], reps, seed)
-        per_task = {t: dict(zip(("difference", "se"), mean_difference(finals[a][:, i], finals[b][:, i]), strict=True))
+        per_task = {t: {**dict(zip(("difference", "se"), mean_difference(finals[a][:, i], finals[b][:, i]),
+                                   strict=True)),
+                        "by_rule": verdicts.compare(finals[a][:, [i]], finals[b][:, [i]], reps, seed, "mean")}
                     for i, t in enumerate(tasks)}
         out.append({"name": f"{display(a)} vs {display(b)}", "a": a, "b": b, "final": final, "last_mean": last,
                     "verdicts_differ": final["verdict"] != last["verdict"], "per_task": per_task})
@@ -498,6 +501,21 @@ def comparison_cells(c: dict) -> dict[str, str]:
     return dict(zip(COMPARISON_COLUMNS, values, strict=True))
 
 
+PER_TASK_COLUMNS = ("comparison", "difference of the means [95% CI]", "P(A > B) [95% CI]", "verdict")
+
+
+def per_task_cells(c: dict) -> dict[str, dict[str, str]]:
+    """{"A vs B on TASK": cells} of one comparison: the verdict rule on each task's final scores alone, as
+    report.md's per-task verdict table writes them (the docs quote them)."""
+    out = {}
+    for t, v in c["per_task"].items():
+        r = v["by_rule"]
+        out[f"{c['name']} on {t}"] = dict(zip(PER_TASK_COLUMNS, (
+            f"{c['name']} on {t}", verdicts.interval(r["difference"]), verdicts.interval(r["improvement"], 2, False),
+            r["verdict"]), strict=True))
+    return out
+
+
 def comparisons_section(comps: list[dict], tasks: list[str]) -> list[str]:
     if not comps:
         return []
@@ -513,6 +531,11 @@ def comparisons_section(comps: list[dict], tasks: list[str]) -> list[str]:
     for c in comps:
         lines.append(f"| {c['name']} | " + " | ".join(difference_cell(c["per_task"][t]["difference"],
                                                                      c["per_task"][t]["se"]) for t in tasks) + " |")
+    lines += ["", "### Per task: the verdict rule on each task's runs alone", "",
+              "The rule above with the mean over runs for the IQM, on one task's final scores (intervals over "
+              "runs: few seeds give wide ones).", "",
+              "| " + " | ".join(PER_TASK_COLUMNS) + " |", "|" + "---|" * len(PER_TASK_COLUMNS)]
+    lines += ["| " + " | ".join(cells.values()) + " |" for c in comps for cells in per_task_cells(c).values()]
     return [*lines, ""]
 
 

@@ -117,9 +117,15 @@ def verdict_tables(text: str) -> list[tuple[str, list[dict[str, str]], tuple[int
 
 def report_cells(path: Path) -> dict[str, dict[str, str]]:
     """{comparison name: its cells} of a report's JSON: comparisons.json (urlb_report.py) or summary.json
-    (maze_report.py), formatted as the report's own table formats them."""
-    module = urlb_report if path.name == "comparisons.json" else maze_report
-    return {c["name"]: module.comparison_cells(c) for c in json.loads(path.read_text())["comparisons"]}
+    (maze_report.py), formatted as the report's own table formats them; comparisons.json's per-task verdicts too,
+    as "A vs B on TASK"."""
+    comps = json.loads(path.read_text())["comparisons"]
+    if path.name != "comparisons.json":
+        return {c["name"]: maze_report.comparison_cells(c) for c in comps}
+    out = {c["name"]: urlb_report.comparison_cells(c) for c in comps}
+    for c in comps:
+        out.update(urlb_report.per_task_cells(c))
+    return out
 
 
 def test_verdict_tables_parse():

@@ -199,12 +199,23 @@ def test_urlb_comparisons_verdicts_and_the_robustness_check(tmp_path):
     diff = husd["per_task"]["walker_run"]
     assert diff["difference"] == pytest.approx(0.45 - 0.01, abs=1e-9)
     assert diff["se"] == pytest.approx(np.sqrt(x[:, 0].var(ddof=1) / 3 + y[:, 0].var(ddof=1) / 3))
+    # per task, the rule on that task's runs alone: every HUSD run above every control run, so P(A > B) is 1 in
+    # every resample and the resampled mean differences lie between min(x) - max(y) and max(x) - min(y)
+    by_rule = diff["by_rule"]
+    assert by_rule["verdict"] == "ahead" and by_rule["improvement"] == [1.0, 1.0, 1.0]
+    assert by_rule["difference"][0] == pytest.approx(0.44) and 0.41 - 1e-9 <= by_rule["difference"][1]
+    assert by_rule["difference"][1] < by_rule["difference"][0] < by_rule["difference"][2] <= 0.47 + 1e-9
+    overlap = ctl["per_task"]["walker_run"]["by_rule"]  # 0.41, 0.43, 0.45 against 0.40, 0.42, 0.44
+    assert overlap["improvement"][0] == pytest.approx(6 / 9) and overlap["verdict"] == "cannot tell"
     run = next(r for r in urlb_report.collect(root)[0] if (r.method, r.task, r.seed) == ("cic_ddpg", "walker_run", 0))
     assert urlb_report.last_mean_score(run) == pytest.approx(np.mean([0.9, 0.9, 0.41]) * 796)  # the last three
     report = (tmp_path / "out" / "report.md").read_text()
     assert saved["rule"] == urlb_report.verdicts.RULE and saved["rule"] in report
     for c in saved["comparisons"]:  # every comparison is a row of report.md, cell by cell
         assert "| " + " | ".join(urlb_report.comparison_cells(c).values()) + " |" in report
+        for cells in urlb_report.per_task_cells(c).values():  # and each task's verdict a row of its own
+            assert "| " + " | ".join(cells.values()) + " |" in report
+    assert "| HUSD vs DDPG, no pretraining on walker_run | +0.440 [" in report
     assert "| CIC vs DDPG, no pretraining |" in report and "ahead (differs)" in report
     assert "Verdicts that differ between the two: CIC vs DDPG, no pretraining." in report
 
