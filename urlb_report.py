@@ -7,13 +7,15 @@ compare the methods by one verdict rule.
 Reads every finetuning run under --runs (a folder with config.json, mode "finetune", and eval.csv);
 takes each run's final evaluation return (the row at the run's last frame), divides it by the expert
 score of its task, and builds one (seeds x tasks) matrix per method (config's exp_name). rliable's
-stratified bootstrap gives 95% intervals of IQM, mean, median and optimality gap (gamma = 1).
+stratified bootstrap gives 95% intervals of IQM, mean, median and optimality gap (gamma = 1): its draws and
+its intervals to the last digit, all replications computed at once (`verdicts.aggregate_intervals`).
 
 The comparisons (`verdicts.py`): HUSD against every other method and every other method against the
 control `ddpg` (with --labels: each method of the first folder against the same method of the others), each
 as the IQM difference and the probability of improvement with their stratified-bootstrap intervals, the
 verdict of `verdicts.RULE`, the same on the mean of each run's last three evaluations (a robustness check;
-the protocol's score is the final one), and per task the difference of the means with its standard error.
+the protocol's score is the final one), and per task the difference of the means with its standard error and
+the verdict rule on that task's final scores alone.
 Beside the paper: per task, the order of the methods here and in the paper's Table 4 (normalised by the
 same expert scores).
 
@@ -42,7 +44,6 @@ import json
 import math
 import sys
 import textwrap
-import warnings
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Literal
@@ -393,30 +394,15 @@ def paper_order(finals: dict[str, np.ndarray], tasks: list[str], expert_table: s
 
 
 def aggregates(matrices: dict[str, np.ndarray], reps: int, seed: int) -> dict[str, dict[str, list[float]]]:
-    """rliable's stratified-bootstrap point estimates and 95% intervals of IQM, mean, median, OG."""
-    from rliable import library as rly
-    from rliable import metrics
-
-    def f(x: np.ndarray) -> np.ndarray:
-        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x), metrics.aggregate_median(x),
-                         metrics.aggregate_optimality_gap(x, 1.0)])
-
-    # rliable's StratifiedBootstrap draws its indices from numpy's global generator (it ignores random_state),
-    # so the seed goes there, and the caller's global state is put back afterwards. Each method is seeded
-    # on its own, so its intervals do not change when other methods join the report.
-    saved = np.random.get_state()  # noqa: NPY002 (rliable needs the legacy global generator)
-    point, interval = {}, {}
-    try:
-        for m, x in matrices.items():
-            np.random.seed(seed)  # noqa: NPY002
-            with warnings.catch_warnings():  # arch (under rliable) deprecates the RandomState rliable passes it
-                warnings.simplefilter("ignore", FutureWarning)
-                p, i = rly.get_interval_estimates({m: x}, f, reps=reps, random_state=np.random.RandomState(seed))
-            point[m], interval[m] = p[m], i[m]
-    finally:
-        np.random.set_state(saved)  # noqa: NPY002
-    return {m: {name: [float(point[m][i]), float(interval[m][0, i]), float(interval[m][1, i])]
-                for i, name in enumerate(METRICS)} for m in matrices}
+    """rliable's stratified-bootstrap point estimates and 95% intervals of IQM, mean, median, OG
+    (`verdicts.aggregate_intervals`: rliable's draws and intervals to the last digit, all replications at once).
+    Each method is seeded on its own, so its intervals do not change when other methods join the report."""
+    out = {}
+    for m, x in matrices.items():
+        point, interval = verdicts.aggregate_intervals(x, reps, seed)
+        out[m] = {name: [float(point[i]), float(interval[0, i]), float(interval[1, i])]
+                  for i, name in enumerate(METRICS)}
+    return out
 
 
 def random_reference(a: Args, tasks: list[str]) -> dict[str, dict]:

@@ -54,6 +54,36 @@ def bootstrap_indices(shape_a: tuple[int, ...], shape_b: tuple[int, ...], reps: 
         np.random.set_state(saved)  # noqa: NPY002
 
 
+def aggregate_metrics(x: np.ndarray, gamma: float = 1.0) -> np.ndarray:
+    """rliable's four aggregates of each (runs, tasks) matrix of x (..., runs, tasks), stacked last: the IQM of all
+    runs x tasks, the mean and the median of the per-task means, the optimality gap at `gamma`
+    (`metrics.aggregate_iqm`, `aggregate_mean`, `aggregate_median`, `aggregate_optimality_gap`)."""
+    task_means = x.mean(-2)
+    flat = x.reshape(*x.shape[:-2], -1)
+    return np.stack([trim_mean(flat, 0.25, axis=-1), task_means.mean(-1), np.median(task_means, axis=-1),
+                     gamma - np.minimum(flat, gamma).mean(-1)], axis=-1)
+
+
+def aggregate_intervals(x: np.ndarray, reps: int, seed: int, gamma: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The point estimates (4,) of `aggregate_metrics` on one (runs, tasks) matrix and their 95% percentile
+    intervals (2, 4) over a stratified bootstrap of its runs: rliable's `get_interval_estimates` with its
+    `StratifiedBootstrap`, with rliable's own draws (numpy's global generator seeded with `seed`, put back
+    afterwards), so the intervals are rliable's to the last digit; all replications at once."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2:
+        raise ValueError(f"aggregate_intervals needs one (runs, tasks) matrix, got shape {x.shape}")
+    saved = np.random.get_state()  # noqa: NPY002 (rliable's draws come from the legacy global generator)
+    try:
+        np.random.seed(seed)  # noqa: NPY002
+        idx = np.random.choice(x.shape[0], (reps, *x.shape))  # noqa: NPY002
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+    estimates = aggregate_metrics(resample(x, idx), gamma)
+    alpha = (1.0 - 0.95) / 2  # arch's percentile interval, computed as arch computes it
+    low, high = np.percentile(estimates, [100 * alpha, 100 * (1.0 - alpha)], axis=0)
+    return aggregate_metrics(x, gamma), np.stack([low, high])
+
+
 def resample(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """x (runs, tasks) resampled within each task: (reps, runs, tasks)."""
     return x[idx, np.arange(x.shape[1])]

@@ -53,6 +53,27 @@ def test_intervals_with_different_numbers_of_runs_agree_with_rliables():
     assert got["improvement"][0] == pytest.approx(metrics.probability_of_improvement(a, b))
 
 
+@pytest.mark.parametrize("shape", [(3, 4), (3, 7), (5, 2), (1, 3)])
+def test_aggregate_intervals_are_rliables_to_the_last_digit(shape):
+    """IQM, mean, median and OG with their intervals: rliable's get_interval_estimates, bit for bit."""
+    x = np.random.default_rng(sum(shape)).uniform(0, 1.3, shape)  # some scores above gamma = 1
+
+    def f(s):
+        return np.array([metrics.aggregate_iqm(s), metrics.aggregate_mean(s), metrics.aggregate_median(s),
+                         metrics.aggregate_optimality_gap(s, 1.0)])
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        np.random.seed(5)  # noqa: NPY002
+        point, ci = rly.get_interval_estimates({"m": x}, f, reps=200)
+    state = np.random.get_state()[1].copy()  # noqa: NPY002
+    got_point, got_ci = verdicts.aggregate_intervals(x, reps=200, seed=5)
+    assert np.array_equal(got_point, point["m"]) and np.array_equal(got_ci, ci["m"])
+    assert np.array_equal(np.random.get_state()[1], state)  # noqa: NPY002 (the global generator is put back)
+    with pytest.raises(ValueError, match="one \\(runs, tasks\\) matrix"):
+        verdicts.aggregate_intervals(x[None], reps=10, seed=0)
+
+
 def test_probability_of_improvement_is_rliables():
     rng = np.random.default_rng(0)
     for n, m in ((3, 3), (4, 2), (5, 7)):
