@@ -288,7 +288,10 @@ def test_a_one_seed_side_has_no_standard_error_and_the_json_stays_json(tmp_path)
         raise ValueError(f"{c} in comparisons.json")
     saved = json.loads((out / "comparisons.json").read_text(), parse_constant=no_nan)
     (c,) = saved["comparisons"]
-    assert c["per_task"]["quadruped_stand"] == {"difference": pytest.approx(0.825 - 0.3), "se": None}
+    stand = c["per_task"]["quadruped_stand"]
+    assert {k: stand[k] for k in ("difference", "se")} == {"difference": pytest.approx(0.825 - 0.3), "se": None}
+    assert stand["by_rule"]["verdict"] == "cannot tell"  # the per-task rule: one run a side decides nothing
+    assert stand["by_rule"]["difference"][0] == pytest.approx(0.825 - 0.3)
     assert c["final"]["verdict"] == "cannot tell"
     cell = "+0.525 (a side with one seed: no SE)"
     assert f"| CIC vs DDPG, no pretraining | {cell} | {cell} |" in (out / "report.md").read_text()
