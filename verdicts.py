@@ -19,6 +19,7 @@ error. tests/test_verdicts.py checks both against rliable itself.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from typing import Literal
 
@@ -35,6 +36,18 @@ so its bootstrap intervals shrink to the point estimate"""
 Statistic = Literal["iqm", "mean"]
 
 
+@contextlib.contextmanager
+def legacy_global_seed(seed: int):
+    """numpy's legacy global generator seeded with `seed` inside the block, the caller's state put back after it
+    (rliable's bootstraps draw from the global generator, whatever random_state they are given)."""
+    saved = np.random.get_state()  # noqa: NPY002
+    try:
+        np.random.seed(seed)  # noqa: NPY002
+        yield
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+
+
 def bootstrap_indices(shape_a: tuple[int, ...], shape_b: tuple[int, ...], reps: int, seed: int
                       ) -> tuple[np.ndarray, np.ndarray]:
     """The run indices (reps, *shape) of a stratified independent bootstrap of two score matrices, from
@@ -42,16 +55,12 @@ def bootstrap_indices(shape_a: tuple[int, ...], shape_b: tuple[int, ...], reps: 
     it takes `choice(runs, shape)` for A, then for B, replication by replication, and one call of all of
     them gives the same stream (a bounded 32-bit draw keeps no state between calls). With different shapes,
     A's indices for every replication, then B's."""
-    saved = np.random.get_state()  # noqa: NPY002 (rliable's draws come from the legacy global generator)
-    try:
-        np.random.seed(seed)  # noqa: NPY002
+    with legacy_global_seed(seed):
         if shape_a == shape_b:
             both = np.random.choice(shape_a[0], (reps, 2, *shape_a))  # noqa: NPY002
             return both[:, 0], both[:, 1]
         return (np.random.choice(shape_a[0], (reps, *shape_a)),  # noqa: NPY002
                 np.random.choice(shape_b[0], (reps, *shape_b)))  # noqa: NPY002
-    finally:
-        np.random.set_state(saved)  # noqa: NPY002
 
 
 def aggregate_metrics(x: np.ndarray, gamma: float = 1.0) -> np.ndarray:
@@ -60,7 +69,7 @@ def aggregate_metrics(x: np.ndarray, gamma: float = 1.0) -> np.ndarray:
     (`metrics.aggregate_iqm`, `aggregate_mean`, `aggregate_median`, `aggregate_optimality_gap`)."""
     task_means = x.mean(-2)
     flat = x.reshape(*x.shape[:-2], -1)
-    return np.stack([trim_mean(flat, 0.25, axis=-1), task_means.mean(-1), np.median(task_means, axis=-1),
+    return np.stack([aggregate(x, "iqm"), task_means.mean(-1), np.median(task_means, axis=-1),
                      gamma - np.minimum(flat, gamma).mean(-1)], axis=-1)
 
 
@@ -72,12 +81,8 @@ def aggregate_intervals(x: np.ndarray, reps: int, seed: int, gamma: float = 1.0)
     x = np.asarray(x, dtype=np.float64)
     if x.ndim != 2:
         raise ValueError(f"aggregate_intervals needs one (runs, tasks) matrix, got shape {x.shape}")
-    saved = np.random.get_state()  # noqa: NPY002 (rliable's draws come from the legacy global generator)
-    try:
-        np.random.seed(seed)  # noqa: NPY002
+    with legacy_global_seed(seed):
         idx = np.random.choice(x.shape[0], (reps, *x.shape))  # noqa: NPY002
-    finally:
-        np.random.set_state(saved)  # noqa: NPY002
     estimates = aggregate_metrics(resample(x, idx), gamma)
     alpha = (1.0 - 0.95) / 2  # arch's percentile interval, computed as arch computes it
     low, high = np.percentile(estimates, [100 * alpha, 100 * (1.0 - alpha)], axis=0)
