@@ -20,7 +20,7 @@ Beside the paper: per task, the order of the methods here and in the paper's Tab
 same expert scores).
 
 Writes `OUT/aggregates.json` ({exp_name: {"IQM": [point, low, high], ...}}, normalised scores as
-fractions), `OUT/comparisons.json` (the rule, every comparison, the paper's order), `OUT/report.md`,
+fractions), `OUT/comparisons.json` (the rule, the --runs folders, every comparison, the paper's order), `OUT/report.md`,
 `OUT/runs.md` / `OUT/runs.json` (every finished run under --runs, pretraining included, with its commit and
 minutes, and the totals per stage, domain and method),
 `OUT/per_task.md` (Table 4 style: mean return +- standard error per task, with the uniform random policy's
@@ -998,7 +998,8 @@ def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: 
     (out / "aggregates.json").write_text(json.dumps(aggs, indent=2) + "\n")
     (out / "comparisons.json").write_text(json.dumps({
         "rule": verdicts.RULE, "score": "final evaluation return / expert score", "last_evaluations": LAST_EVALUATIONS,
-        "reps": a.reps, "seed": a.seed, "expert_table": a.expert_table, **({"scope": scope} if scope else {}),
+        "reps": a.reps, "seed": a.seed, "expert_table": a.expert_table, "runs": list(roots(a)),
+        **({"scope": scope} if scope else {}),
         "tasks": tasks, "display_names": {m: display(m) for m in by_name(kept)},
         **({"husd_lambdas": {m: HUSD_LAMBDAS[m] for m in by_name(kept) if m in HUSD_LAMBDAS}}
            if any(m in HUSD_LAMBDAS for m in kept) else {}),

@@ -262,8 +262,9 @@ def test_urlb_paper_order():
 STUDY = Path(__file__).resolve().parents[1] / "results" / "urlb_reduced"
 
 
-# the reduced study's reports: one per domain, and the one over all tasks
-STUDY_REPORTS = [STUDY / d for d in ("walker", "quadruped")] + [STUDY]
+# the reduced study's reports: one per domain, and the one over all tasks; walker_walk's second pretrainings
+STUDY_REPORTS = [STUDY / d for d in ("walker", "quadruped")] + [STUDY] + [
+    p for p in [STUDY.with_name("urlb_reduced_walk")] if (p / "comparisons.json").exists()]
 
 
 @pytest.mark.parametrize("report", STUDY_REPORTS, ids=lambda p: p.name)
@@ -271,7 +272,7 @@ def test_committed_study_verdicts_do_not_hang_on_the_bootstrap_seed(report):
     """The reduced study's verdicts are the same for bootstrap seeds 0-4, on both scores; and the committed
     comparisons.json is what the code computes from the committed runs."""
     saved = json.loads((report / "comparisons.json").read_text())
-    results, _ = urlb_report.collect(STUDY)
+    results = [r for root in saved["runs"] for r in urlb_report.collect(STUDY.parents[1] / root)[0]]  # its --runs
     results = [r for r in results if r.task in saved["tasks"]]  # the tasks the report covers (its --tasks)
     finals, kept, tasks, _ = urlb_report.build_matrices(results, saved["expert_table"], True)
     assert tasks == saved["tasks"]
