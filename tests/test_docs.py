@@ -324,6 +324,54 @@ def test_quadruped_runs_are_listed_as_runs_json_has_them():
     assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split()), want
 
 
+WALK = ROOT / "results" / "urlb_reduced_walk"
+WALK_METHODS = ("cic_ddpg", "husd_ddpg", "apt_ddpg", "becl_ddpg", "moss_ddpg")
+"""the methods whose walker_walk runs finetune from a second pretraining, in `results/urlb_reduced_walk/`"""
+
+
+def walker_walk_text() -> str:
+    """docs/urlb.md's account of walker_walk's second pretrainings, from the committed files: the walker_walk
+    finetuning runs per method (runs.json of the walker_walk report, which reads both folders), the minutes of
+    the second pretrainings and of their finetuning runs (each run's done.json in results/urlb_reduced_walk/), and
+    what the rest of the 15 + 15 runs costs at their medians."""
+    import statistics
+    runs = json.loads((WALK / "runs.json").read_text())["runs"]
+    walk = [r for r in runs if r["stage"] == "finetune" and r["env_id"] == "walker_walk"]
+    parts = []
+    for m in urlb_report.by_name({r["exp_name"] for r in walk}):
+        seeds = sorted(r["seed"] for r in walk if r["exp_name"] == m)
+        parts.append(f"{next(r['method'] for r in walk if r['exp_name'] == m)}: seed{'s' if len(seeds) > 1 else ''} "
+                     + ", ".join(map(str, seeds)))
+    minutes = {stage: [json.loads(d.read_text())["time_s"] / 60 for d in sorted((WALK / stage).rglob("done.json"))]
+               for stage in ("pretrain", "finetune")}
+    pre, fine = (statistics.median(minutes[s]) for s in ("pretrain", "finetune"))
+    left = ((3 * len(WALK_METHODS) - len(minutes["pretrain"])) * pre
+            + (3 * len(WALK_METHODS) - len(minutes["finetune"])) * fine)
+    span = {s: f"{round(min(v))}-{round(max(v))}" for s, v in minutes.items()}
+    return (f"walker_walk's finetuning runs so far (`results/urlb_reduced_walk/runs.md`): {'; '.join(parts)}. "
+            f"A second pretraining took {span['pretrain']} minutes and a walker_walk finetuning from it "
+            f"{span['finetune']} (each run's `done.json` in `results/urlb_reduced_walk/`); at their medians the rest "
+            f"of the five methods' 15 pretrainings and 15 finetunings takes about {left / 60:.0f} hours of one core")
+
+
+def test_walker_walk_second_pretrainings_are_the_committed_runs():
+    want = walker_walk_text()
+    assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split()), want
+    done = {str(d.parent.relative_to(WALK)) for d in WALK.rglob("done.json")}
+    assert done, "results/urlb_reduced_walk/ holds no finished run"
+    for run in done:  # only the second pretrainings and their finetuning runs, each with its files
+        stage, where, name, _ = run.split("/")
+        assert (stage, where) in (("pretrain", "walker"), ("finetune", "walker_walk")) and name in WALK_METHODS, run
+        assert {"config.json", "eval.csv", "done.json", "scalars.csv"} <= {f.name for f in (WALK / run).iterdir()}
+        cfg = json.loads((WALK / run / "config.json").read_text())
+        assert cfg["run_dir"] == f"runs/urlb_reduced_walk/{run}" and cfg["hidden_dim"] == cfg["batch_size"] == 256
+        if name == "husd_ddpg":
+            assert cfg["mmd_lambda"] == 15.0, run
+        if stage == "finetune":
+            assert cfg["snapshot_path"] == f"runs/urlb_reduced_walk/pretrain/walker/{name}/{run.split('/')[-1]}/" \
+                "snapshot_250000.pt", run
+
+
 def test_quadruped_cost_is_the_runs_files():
     """docs/urlb.md's cost of quadruped (so far, and the full grid at the median minutes of its runs so far) is
     computed from the committed runs.json."""
