@@ -360,7 +360,7 @@ def test_walker_walk_second_pretrainings_are_the_committed_runs():
     done = {str(d.parent.relative_to(WALK)) for d in WALK.rglob("done.json")}
     assert done, "results/urlb_reduced_walk/ holds no finished run"
     for run in done:  # only the second pretrainings and their finetuning runs, each with its files
-        stage, where, name, _ = run.split("/")
+        stage, where, name, seed = run.split("/")
         assert (stage, where) in (("pretrain", "walker"), ("finetune", "walker_walk")) and name in WALK_METHODS, run
         assert {"config.json", "eval.csv", "done.json", "scalars.csv"} <= {f.name for f in (WALK / run).iterdir()}
         cfg = json.loads((WALK / run / "config.json").read_text())
@@ -368,8 +368,8 @@ def test_walker_walk_second_pretrainings_are_the_committed_runs():
         if name == "husd_ddpg":
             assert cfg["mmd_lambda"] == 15.0, run
         if stage == "finetune":
-            assert cfg["snapshot_path"] == f"runs/urlb_reduced_walk/pretrain/walker/{name}/{run.split('/')[-1]}/" \
-                "snapshot_250000.pt", run
+            want = f"runs/urlb_reduced_walk/pretrain/walker/{name}/{seed}/snapshot_250000.pt"
+            assert cfg["snapshot_path"] == want, run
 
 
 def test_quadruped_cost_is_the_runs_files():

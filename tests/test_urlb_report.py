@@ -263,8 +263,7 @@ STUDY = Path(__file__).resolve().parents[1] / "results" / "urlb_reduced"
 
 
 # the reduced study's reports: one per domain, and the one over all tasks; walker_walk's second pretrainings
-STUDY_REPORTS = [STUDY / d for d in ("walker", "quadruped")] + [STUDY] + [
-    p for p in [STUDY.with_name("urlb_reduced_walk")] if (p / "comparisons.json").exists()]
+STUDY_REPORTS = [STUDY / d for d in ("walker", "quadruped")] + [STUDY, STUDY.with_name("urlb_reduced_walk")]
 
 
 @pytest.mark.parametrize("report", STUDY_REPORTS, ids=lambda p: p.name)
