@@ -180,19 +180,22 @@ def run_share(run_dir: Path, root: Path) -> Share | None:
 
 def find_shares(roots: list[Path], unlogged: list[tuple[str, str]] | None = None) -> list[Share]:
     """The share of every HUSD pretraining run under `roots`; the HUSD pretraining runs without a scalars.csv go
-    into `unlogged` as (run folder relative to its root, env_id) when a list is given."""
+    into `unlogged` as (run folder relative to its root, env_id) when a list is given. With several roots a run
+    is named from the folder above its root (`urlb_reduced_walk/pretrain/...`), since two roots can hold the same
+    method and seed."""
     shares = []
     for root in roots:
         if not root.is_dir():
             raise FileNotFoundError(f"--runs {root} is not a folder")
+        base = root.parent if len(roots) > 1 else root
         for cfg in sorted(root.rglob("config.json")):
-            s = run_share(cfg.parent, root)
+            s = run_share(cfg.parent, base)
             if s is not None:
                 shares.append(s)
             elif unlogged is not None and not (cfg.parent / "scalars.csv").exists():
                 c = json.loads(cfg.read_text())
                 if c.get("mode") == "pretrain" and str(c.get("exp_name", "")).startswith("husd"):
-                    unlogged.append((str(cfg.parent.relative_to(root)), str(c.get("env_id"))))
+                    unlogged.append((str(cfg.parent.relative_to(base)), str(c.get("env_id"))))
     return sorted(shares, key=lambda s: (s.env_id, s.skill_space, s.mmd_lambda, s.exp_name, s.seed))
 
 

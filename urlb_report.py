@@ -793,9 +793,11 @@ def main(a: Args) -> dict:
 def run_costs(roots: list[Path]) -> list[dict]:
     """Every finished run (done.json) under roots, pretraining and finetuning, whether or not the report uses it:
     where it is, what it is, the commit that trained it (config.json) and its wall-clock minutes (done.json
-    time_s: evaluations included, the processes of a resumed run summed)."""
+    time_s: evaluations included, the processes of a resumed run summed). With several roots a run is named from
+    the folder above its root, since two roots can hold the same run path."""
     rows = []
     for root in roots:
+        base = root.parent if len(roots) > 1 else root
         for done in sorted(root.rglob("done.json")):
             run = done.parent
             try:
@@ -812,7 +814,7 @@ def run_costs(roots: list[Path]) -> list[dict]:
             name = str(cfg["exp_name"])
             shown = (f"HUSD (λ={float(cfg['mmd_lambda']):g})" if is_husd(name) and "mmd_lambda" in cfg
                      else DISPLAY_NAMES.get(name, name))
-            rows.append({"run": str(run.relative_to(root)), "stage": str(cfg["mode"]), "exp_name": name,
+            rows.append({"run": str(run.relative_to(base)), "stage": str(cfg["mode"]), "exp_name": name,
                          "method": shown, "env_id": env_id, "domain": urlb_env.domain_of(env_id),
                          "seed": int(cfg["seed"]), "frames": fin.get("frames"),
                          "minutes": round(float(fin["time_s"]) / 60, 1),

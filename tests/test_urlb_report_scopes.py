@@ -164,6 +164,7 @@ def test_a_second_pretraining_of_a_seed_does_not_take_the_first_ones_finetuning(
         pre = pretrain_run(tmp_path / name, "husd_ddpg", "walker", 0, 1000.0, [0.2] * 10, [0.4] * 10)
         cfg = json.loads((pre / "config.json").read_text())
         (pre / "config.json").write_text(json.dumps({**cfg, "run_dir": f"runs/{name}/pretrain/walker/husd_ddpg/seed0"}))
+        (pre / "done.json").write_text(json.dumps({"frames": 1000, "time_s": 60.0}))
         for i, t in enumerate(tasks):
             run(tmp_path / name, "husd_ddpg", t, 0, 0.3 + 0.2 * i, lam=1000.0)
             ft = tmp_path / name / "finetune" / t / "husd_ddpg" / "seed0" / "config.json"
@@ -172,10 +173,12 @@ def test_a_second_pretraining_of_a_seed_does_not_take_the_first_ones_finetuning(
     urlb_report.main(urlb_report.Args(runs=(str(tmp_path / "a"), str(tmp_path / "b")), out=str(tmp_path / "out"),
                                       reps=REPS, tasks=("walker_stand", "walker_run")))
     rows = json.loads((tmp_path / "out" / "comparisons.json").read_text())["mmd_share"]["runs"]
-    assert len(rows) == 2
+    assert sorted(r["run"] for r in rows) == ["a/pretrain/walker/husd_ddpg/seed0", "b/pretrain/walker/husd_ddpg/seed0"]
     first, second = sorted(rows, key=lambda r: r["finetune_score"] is None)
     assert first["finetune_score"] == pytest.approx(0.4, rel=1e-5)  # the mean of 0.3 and 0.5, its own runs
     assert second["finetune_score"] is None  # its one finetuning run (walker_walk) is outside the report's tasks
+    listed = [r["run"] for r in json.loads((tmp_path / "out" / "runs.json").read_text())["runs"]]
+    assert "a/pretrain/walker/husd_ddpg/seed0" in listed and "b/pretrain/walker/husd_ddpg/seed0" in listed
 
 
 def test_too_few_runs_for_the_relation(tmp_path):
