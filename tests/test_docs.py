@@ -212,6 +212,8 @@ def test_husd_lambda_1000_seeds_and_shares_are_the_reports(domain):
     if domain == "walker":
         assert f"(HUSD (λ=1000): seed{s} {listed})" in page
         assert f"HUSD (λ=1000), with seed{s} {listed}." in readme
+        lam15 = [r["ratio"] for r in saved["mmd_share"]["runs"] if r["exp_name"] == "husd_ddpg"]
+        assert f"pilot and {min(lam15):.3f} to {max(lam15):.3f} in the lambda-15 second pretrainings" in page
     else:
         assert f"(HUSD (λ=1000): seed{s} {listed}" in readme
         walker = [r["ratio"] for r in json.loads((folder / "walker" / "comparisons.json").read_text())["mmd_share"]
@@ -284,8 +286,8 @@ def test_urlb_extension_costs_are_the_runs_files():
     """The minutes docs/urlb.md quotes for the grid's extension (quadruped, HUSD (λ=1000), walker_walk) are the
     ranges of the committed runs.json."""
     runs = json.loads((ROOT / "results" / "urlb_reduced" / "runs.json").read_text())["runs"]
-    ext = [r for r in runs if r["domain"] == "quadruped" or r["exp_name"].endswith("_lam1000")
-           or r["env_id"] == "walker_walk"]
+    ext = [r for r in runs if not r["run"].startswith("urlb_reduced_walk/")  # the second pretrainings: below
+           and (r["domain"] == "quadruped" or r["exp_name"].endswith("_lam1000") or r["env_id"] == "walker_walk")]
 
     def span(keep) -> str:
         m = [r["minutes"] for r in ext if keep(r)]
@@ -330,28 +332,36 @@ WALK_METHODS = ("cic_ddpg", "husd_ddpg", "apt_ddpg", "becl_ddpg", "moss_ddpg")
 
 
 def walker_walk_text() -> str:
-    """docs/urlb.md's account of walker_walk's second pretrainings, from the committed files: the walker_walk
-    finetuning runs per method (runs.json of the walker_walk report, which reads both folders), the minutes of
-    the second pretrainings and of their finetuning runs (each run's done.json in results/urlb_reduced_walk/), and
-    what the rest of the 15 + 15 runs costs at their medians."""
-    import statistics
-    runs = json.loads((WALK / "runs.json").read_text())["runs"]
-    walk = [r for r in runs if r["stage"] == "finetune" and r["env_id"] == "walker_walk"]
+    """docs/urlb.md's account of walker_walk's second pretrainings, from the committed files: the seeds of each
+    method's walker_walk finetuning runs in `results/urlb_reduced_walk/` and the minutes of those runs and of
+    the second pretrainings they start from (each run's done.json)."""
+    done = sorted(WALK.rglob("done.json"))
     parts = []
-    for m in urlb_report.by_name({r["exp_name"] for r in walk}):
-        seeds = sorted(r["seed"] for r in walk if r["exp_name"] == m)
-        parts.append(f"{next(r['method'] for r in walk if r['exp_name'] == m)}: seed{'s' if len(seeds) > 1 else ''} "
-                     + ", ".join(map(str, seeds)))
-    minutes = {stage: [json.loads(d.read_text())["time_s"] / 60 for d in sorted((WALK / stage).rglob("done.json"))]
+    for m in urlb_report.by_name(WALK_METHODS):
+        seeds = sorted(int(d.parent.name.removeprefix("seed")) for d in done
+                       if d.parts[-4:-2] == ("walker_walk", m))
+        name = "HUSD (λ=15)" if m == "husd_ddpg" else urlb_report.DISPLAY_NAMES[m]  # the test below checks 15
+        parts.append(f"{name}: seed{'s' if len(seeds) != 1 else ''} "
+                     + (", ".join(map(str, seeds)) or "none"))
+    minutes = {stage: [json.loads(d.read_text())["time_s"] / 60 for d in done if d.parts[-5] == stage]
                for stage in ("pretrain", "finetune")}
-    pre, fine = (statistics.median(minutes[s]) for s in ("pretrain", "finetune"))
-    left = ((3 * len(WALK_METHODS) - len(minutes["pretrain"])) * pre
-            + (3 * len(WALK_METHODS) - len(minutes["finetune"])) * fine)
     span = {s: f"{round(min(v))}-{round(max(v))}" for s, v in minutes.items()}
-    return (f"walker_walk's finetuning runs so far (`results/urlb_reduced_walk/runs.md`): {'; '.join(parts)}. "
-            f"A second pretraining took {span['pretrain']} minutes and a walker_walk finetuning from it "
-            f"{span['finetune']} (each run's `done.json` in `results/urlb_reduced_walk/`); at their medians the rest "
-            f"of the five methods' 15 pretrainings and 15 finetunings takes about {left / 60:.0f} hours of one core")
+    return (f"walker_walk's finetuning runs from second pretrainings (`results/urlb_reduced/runs.md`): "
+            f"{'; '.join(parts)}. A second pretraining took {span['pretrain']} minutes and a "
+            f"walker_walk finetuning from it {span['finetune']} (each run's `done.json` in "
+            f"`results/urlb_reduced_walk/`)")
+
+
+def walk_relation_text() -> str:
+    """docs/urlb.md's relation between the MMD share and the walker_walk score: the walker_walk report's
+    Spearman's rho and its exact permutation p-value (comparisons.json's mmd_share)."""
+    rel = json.loads((WALK / "comparisons.json").read_text())["mmd_share"]["domains"]["walker"]
+    return (f"over its {rel['n']} runs, Spearman's rho between the share and the score is "
+            f"{rel['spearman_rho']:+.2f} (exact permutation p = {rel['p_value']:.3f})")
+
+
+def test_walker_walk_share_relation_is_the_reports():
+    assert walk_relation_text() in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
 
 
 def test_walker_walk_second_pretrainings_are_the_committed_runs():
