@@ -178,16 +178,20 @@ def run_share(run_dir: Path, root: Path) -> Share | None:
                  cfg.get("run_dir"))
 
 
+def name_base(root: Path, roots: list[Path]) -> Path:
+    """The folder a run under `root` is named from: `root` itself, or the folder above it when a report reads
+    several roots (two roots can hold the same run path, `pretrain/walker/husd_ddpg/seed0`)."""
+    return root.parent if len(roots) > 1 else root
+
+
 def find_shares(roots: list[Path], unlogged: list[tuple[str, str]] | None = None) -> list[Share]:
     """The share of every HUSD pretraining run under `roots`; the HUSD pretraining runs without a scalars.csv go
-    into `unlogged` as (run folder relative to its root, env_id) when a list is given. With several roots a run
-    is named from the folder above its root (`urlb_reduced_walk/pretrain/...`), since two roots can hold the same
-    method and seed."""
+    into `unlogged` as (run folder relative to its name_base, env_id) when a list is given."""
     shares = []
     for root in roots:
         if not root.is_dir():
             raise FileNotFoundError(f"--runs {root} is not a folder")
-        base = root.parent if len(roots) > 1 else root
+        base = name_base(root, roots)
         for cfg in sorted(root.rglob("config.json")):
             s = run_share(cfg.parent, base)
             if s is not None:

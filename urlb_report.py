@@ -793,11 +793,10 @@ def main(a: Args) -> dict:
 def run_costs(roots: list[Path]) -> list[dict]:
     """Every finished run (done.json) under roots, pretraining and finetuning, whether or not the report uses it:
     where it is, what it is, the commit that trained it (config.json) and its wall-clock minutes (done.json
-    time_s: evaluations included, the processes of a resumed run summed). With several roots a run is named from
-    the folder above its root, since two roots can hold the same run path."""
+    time_s: evaluations included, the processes of a resumed run summed); a run is named from urlb_mmd.name_base."""
     rows = []
     for root in roots:
-        base = root.parent if len(roots) > 1 else root
+        base = urlb_mmd.name_base(root, roots)
         for done in sorted(root.rglob("done.json")):
             run = done.parent
             try:
