@@ -4,8 +4,9 @@ r = r_entropy + lambda * r_mmd, finetuning with skill selection, evaluation. One
 
 Where HUSD lives (the rest is CIC's script: `diff cic_ddpg.py husd_ddpg.py` shows HUSD's lines and little else):
 - `Agent.intrinsic_reward`: r = r_entropy + lambda * r_mmd, the default MMD path first, the ablations after it;
-- `mmd.skill_mmd_reward` (mmd.py:294-334): the per-sample MMD reward, with its plain-loop form;
-  `mmd.particle_entropy_reward` (mmd.py:375-402): CIC's entropy term r_entropy;
+- `mmd.skill_mmd_reward` (mmd.py:296-336): the per-sample MMD reward, with its plain-loop form (the paper's
+  estimator; `mmd.skill_hsic_reward`, mmd.py:339-374, is `--mmd-estimator hsic`);
+  `mmd.particle_entropy_reward` (mmd.py:415-442): CIC's entropy term r_entropy;
 - `Args` under "HUSD's disentanglement reward", `raw_skill_scale` and `resolve_algorithm`: its flags and checks.
 
 Read top to bottom: Args, the networks, the agent (this algorithm's steps first, then URLB's DDPG update),
@@ -160,6 +161,10 @@ class Args:
     mmd_skill_space: Literal["raw", "embedding"] = "raw"
     """skill side of the MMD: raw = the skill itself (scaled so independent skills are sqrt(2) apart);
     embedding = the normalised CPC query skill_net(z)"""
+    mmd_estimator: Literal["incomplete", "hsic"] = "incomplete"
+    """estimator of MMD^2(p(s, z), p(s) p(z)): incomplete = the paper's incomplete U-statistic, each sample paired
+    with the skill z' of an independent draw (mmd.skill_mmd_reward); hsic = the product of marginals taken over the
+    whole batch, no z' draw (mmd.skill_hsic_reward; docs/husd.md)"""
 
     # Finetuning
     num_sweep_skills: int = 80
@@ -304,7 +309,10 @@ class Agent:
                 feat = b["next_obs"]
             if a.mmd_skill_space == "embedding":
                 z, zp = (F.normalize(self.cic.skill_net(b[k]), dim=1) for k in ("skill", "indep_skill"))
-            r_mmd = mmd.skill_mmd_reward(feat, z, zp, self.bandwidths, self.mmd_r)
+            if a.mmd_estimator == "hsic":  # the batch's own product of marginals: z' is not used
+                r_mmd = mmd.skill_hsic_reward(feat, z, self.bandwidths)
+            else:
+                r_mmd = mmd.skill_mmd_reward(feat, z, zp, self.bandwidths, self.mmd_r)
         metrics = {"charts/r_entropy": r_ent.mean(), "charts/r_mmd": r_mmd.mean(),
                    # what the policy feels is the within-batch spread of each term (before --intrinsic-reward-scale)
                    "charts/r_entropy_std": r_ent.std(), "charts/lambda_r_mmd_std": a.mmd_lambda * r_mmd.std()}

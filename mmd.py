@@ -8,7 +8,9 @@ Gaussian kernels `k(x, y) = exp(-||x - y||^2 / (2 sigma^2))`, evaluated for L ba
   (Schrab et al. 2022), O(N R).
 - `mmd_agg_test`: the aggregated wild-bootstrap test MMDAggInc (Schrab et al. 2022).
 - `skill_mmd_reward`: HUSD's per-sample disentanglement reward, an incomplete estimate of
-  MMD^2(p(s, z), p(s) p(z)) split exactly over the samples of a batch.
+  MMD^2(p(s, z), p(s) p(z)) split exactly over the samples of a batch (the paper's).
+- `skill_hsic_reward`: the same quantity estimated with the batch's own product of marginals (the
+  complete unbiased HSIC U-statistic), split exactly over the samples; no independent skill draw.
 - `particle_entropy_reward` and `RunningMeanStd`: the kNN entropy reward of APT and CIC.
 
 Everything is plain torch (CPU or CUDA, float32 or float64) and keeps no global state. Inputs are
@@ -332,6 +334,44 @@ def skill_mmd_reward(state_feat: Tensor, skill_feat: Tensor, indep_skill_feat: T
         hq = torch.cat([h[N - R:], h]).flip(1)  # (N + R, R)
         earlier = hq.as_strided((N, R), (R, R + 1)).sum(1)
         return (h.sum(1) + earlier) / (2 * R)
+
+
+def skill_hsic_reward(state_feat: Tensor, skill_feat: Tensor, bandwidths: Tensor | Sequence[float]) -> Tensor:
+    """(B,) per-sample reward whose mean is the complete unbiased estimate of
+    MMD^2(p(s, z), p(s) p(z)) = HSIC(S; Z) for the same kernel as `skill_mmd_reward`.
+
+    The product of the marginals is taken exactly over the batch: every state against every skill,
+    instead of each state against one independent skill z'. With K, L the (B, B) state and skill
+    Gaussian kernels (zero diagonals) and L^ the U-centred L (Szekely & Rizzo 2014),
+        L^_ij = L_ij - L_i. / (B - 2) - L_.j / (B - 2) + L_.. / ((B - 1)(B - 2)),   L^_ii = 0,
+        r_i = (1 / (B - 3)) sum_{j != i} K_ij L^_ij,   averaged over bandwidths with weights 1/L,
+    so that mean(r) = (1 / (B (B - 3))) <K, L^> is the unbiased HSIC of Song et al. (2012), the
+    U-statistic over distinct 4-tuples of E[k l] + E[k] E[l] - 2 E[k l'] (tests/test_mmd.py checks it
+    against that 4-tuple loop). Every r_i has expectation 0 when states and skills are independent,
+    and is a deterministic function of the batch. O(B^2 L); the batch needs at least 4 samples.
+    """
+    _check_matrix("state_feat", state_feat, min_rows=4)
+    _check_matrix("skill_feat", skill_feat, min_rows=4)
+    if state_feat.dtype != skill_feat.dtype or state_feat.device != skill_feat.device:
+        raise ValueError("state_feat and skill_feat must share dtype and device")
+    N = state_feat.shape[0]
+    if skill_feat.shape[0] != N:
+        raise ValueError(f"state_feat and skill_feat need the same batch size, got {N} and {skill_feat.shape[0]}")
+    bw = _as_bandwidths(bandwidths, state_feat)
+    # What the code below computes, as plain loops (tests/test_mmd.py checks one against the other):
+    #     K[i, j] = k(s_i, s_j), L[i, j] = k(z_i, z_j) for i != j, 0 on the diagonal
+    #     Lc[i, j] = L[i, j] - sum(L[i, :]) / (N - 2) - sum(L[:, j]) / (N - 2) + sum(L) / ((N - 1)(N - 2)), Lc[i, i] = 0
+    #     r[i] = mean over sigma of sum(K[i, j] * Lc[i, j] for j != i) / (N - 3)
+    with torch.no_grad():
+        K = gaussian_kernel(sq_dists(state_feat, state_feat), bw)  # (L, N, N), diagonal 1
+        Lz = gaussian_kernel(sq_dists(skill_feat, skill_feat), bw)
+        eye = torch.eye(N, dtype=torch.bool, device=state_feat.device)
+        Lz.masked_fill_(eye, 0.0)
+        row = Lz.sum(2, keepdim=True)  # (L, N, 1); L is symmetric, so the column sums are row.mT
+        total = row.sum(1, keepdim=True)  # (L, 1, 1)
+        Lz.sub_(row / (N - 2)).sub_(row.mT / (N - 2)).add_(total / ((N - 1) * (N - 2)))
+        Lz.masked_fill_(eye, 0.0)
+        return (K * Lz).sum(2).mean(0) / (N - 3)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -11,9 +11,11 @@ import time
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from conftest import SCRIPTS, assert_same_weights, crash_after, load, run, snapshot_weights, sweep_flags
 
 import maze_env
+import mmd
 
 
 @pytest.mark.slow
@@ -322,6 +324,26 @@ def test_husd_intrinsic_reward_scale_multiplies_the_whole_reward():
     for bad in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="--intrinsic-reward-scale must be finite and > 0"):
             husd_ddpg.resolve(husd_ddpg.Args(intrinsic_reward_scale=bad))
+
+
+def test_husd_hsic_estimator_is_the_hsic_reward_of_the_batch_and_ignores_z_prime():
+    import husd_ddpg
+
+    g = torch.Generator().manual_seed(4)
+    skill = torch.eye(10)[torch.randint(0, 10, (64,), generator=g)]
+    b = {"obs": torch.randn(64, 2, generator=g), "next_obs": torch.randn(64, 2, generator=g), "skill": skill,
+         "indep_skill": skill.flip(0)}
+    torch.manual_seed(0)
+    args, _ = husd_ddpg.resolve(husd_ddpg.Args(hidden_dim=32, batch_size=64, mmd_estimator="hsic"))
+    agent = husd_ddpg.Agent(args, 2, 2, torch.device("cpu"))
+    _, m = agent.intrinsic_reward(b)
+    _, m2 = agent.intrinsic_reward({**b, "indep_skill": skill})  # z' changes, the reward does not
+    with torch.no_grad():
+        feat = F.normalize(agent.cic.state_net(b["next_obs"]), dim=1)
+    ref = mmd.skill_hsic_reward(feat, skill * husd_ddpg.raw_skill_scale(args), agent.bandwidths)
+    torch.testing.assert_close(m["charts/r_mmd"], ref.mean())
+    torch.testing.assert_close(m2["charts/r_mmd"], m["charts/r_mmd"], atol=0, rtol=0)
+    torch.testing.assert_close(m["charts/lambda_r_mmd_std"], args.mmd_lambda * ref.std())
 
 
 def test_apt_icm_loss_and_entropy_reward_against_brute_force():

@@ -1,5 +1,6 @@
 """mmd.py against brute-force references (float64), statistical properties and error paths."""
 
+import itertools
 import math
 
 import numpy as np
@@ -107,6 +108,79 @@ def test_skill_reward_mean_is_cyclic_statistic_and_matches_per_sample_reference(
             ref = np.mean([sum(h(i, (i + q) % N, sg) + h((i - q) % N, i, sg) for q in range(1, R + 1)) / (2 * R)
                            for sg in BW])
             assert abs(float(r[i]) - ref) < 1e-10
+
+
+def hsic_tuple_ref(s, z, sigma):
+    """The unbiased HSIC as its definition: the U-statistic over ordered distinct 4-tuples of
+    k_ij l_ij + k_ij l_qr - 2 k_ij l_iq (Song et al. 2012), written as plain loops."""
+    N = s.shape[0]
+    k = [[k_ref(s[i], s[j], sigma) for j in range(N)] for i in range(N)]
+    lz = [[k_ref(z[i], z[j], sigma) for j in range(N)] for i in range(N)]
+    tot, count = 0.0, 0
+    for i, j, q, r in itertools.permutations(range(N), 4):
+        tot += k[i][j] * lz[i][j] + k[i][j] * lz[q][r] - 2 * k[i][j] * lz[i][q]
+        count += 1
+    return tot / count
+
+
+@pytest.mark.parametrize("N", [5, 8])
+def test_hsic_reward_mean_is_the_four_tuple_u_statistic_and_matches_per_sample_loops(N):
+    s, z = rand(N, 3, seed=30), rand(N, 2, seed=31) + 0.5 * rand(N, 3, seed=30)[:, :2]
+    r = mmd.skill_hsic_reward(s, z, BW)
+    assert r.shape == (N,)
+    ref = np.mean([hsic_tuple_ref(s, z, sg) for sg in BW])
+    assert abs(float(r.mean()) - ref) < 1e-12
+    for i in range(N):  # the per-sample split: U-centred skill kernel, written out
+        per_sigma = []
+        for sg in BW:
+            lz = [[k_ref(z[a], z[b], sg) if a != b else 0.0 for b in range(N)] for a in range(N)]
+            total = sum(map(sum, lz))
+            lc = [[lz[a][b] - sum(lz[a]) / (N - 2) - sum(lz[c][b] for c in range(N)) / (N - 2)
+                   + total / ((N - 1) * (N - 2)) for b in range(N)] for a in range(N)]
+            per_sigma.append(sum(k_ref(s[i], s[j], sg) * lc[i][j] for j in range(N) if j != i) / (N - 3))
+        assert abs(float(r[i]) - np.mean(per_sigma)) < 1e-12
+
+
+def test_hsic_reward_is_deterministic_float32_agrees_and_has_no_gradient():
+    s, z = rand(64, 5, seed=32).requires_grad_(), rand(64, 4, seed=33)
+    r = mmd.skill_hsic_reward(s, z, BW)
+    assert not r.requires_grad and r.grad_fn is None
+    torch.testing.assert_close(mmd.skill_hsic_reward(s.detach(), z, BW), r, atol=0, rtol=0)
+    torch.testing.assert_close(mmd.skill_hsic_reward(s.detach().float(), z.float(), BW).double(), r,
+                               atol=1e-5, rtol=0)
+
+
+def test_hsic_reward_is_zero_in_expectation_under_independence_per_sample_and_in_the_mean():
+    # Each r_i, not only the batch mean, has expectation 0 when states and skills are independent.
+    g = torch.Generator().manual_seed(7)
+    means, firsts = [], []
+    for _ in range(400):
+        s = torch.randn(32, 2, generator=g, dtype=torch.float64)
+        z = torch.eye(4, dtype=torch.float64)[torch.randint(0, 4, (32,), generator=g)]
+        r = mmd.skill_hsic_reward(s, z, [0.5, 1.0])
+        means.append(float(r.mean()))
+        firsts.append(float(r[0]))
+    for v in (np.array(means), np.array(firsts)):
+        assert abs(v.mean()) < 3 * v.std(ddof=1) / math.sqrt(len(v))
+
+
+def test_hsic_and_the_papers_estimator_estimate_the_same_mmd_on_dependent_data():
+    # States depend on 8 one-hot skills; z' for the paper's estimator is an independent draw of the marginal.
+    g = torch.Generator().manual_seed(8)
+    centres = torch.randn(8, 2, generator=g, dtype=torch.float64)
+    hsic, paper = [], []
+    for _ in range(300):
+        idx = torch.randint(0, 8, (64,), generator=g)
+        z = torch.eye(8, dtype=torch.float64)[idx]
+        s = centres[idx] + 0.7 * torch.randn(64, 2, generator=g, dtype=torch.float64)
+        zp = torch.eye(8, dtype=torch.float64)[torch.randint(0, 8, (64,), generator=g)]
+        hsic.append(float(mmd.skill_hsic_reward(s, z, BW).mean()))
+        paper.append(float(mmd.skill_mmd_reward(s, z, zp, BW, 31).mean()))
+    hsic, paper = np.array(hsic), np.array(paper)
+    se_h, se_p = hsic.std(ddof=1) / math.sqrt(300), paper.std(ddof=1) / math.sqrt(300)
+    assert hsic.mean() > 10 * se_h  # clearly dependent
+    assert abs(hsic.mean() - paper.mean()) < 3 * math.hypot(se_h, se_p)
+    assert se_h < se_p  # without the z' draw the batch statistic varies less
 
 
 def test_float32_agrees_with_float64():
@@ -270,6 +344,9 @@ NAN[2, 1] = float("nan")
     (lambda: mmd.skill_mmd_reward(X, Y[:9], Y, BW, 2), "same batch size"),
     (lambda: mmd.skill_mmd_reward(X, Y, Y[:, :2], BW, 2), "same number of features"),
     (lambda: mmd.skill_mmd_reward(X, NAN, Y, BW, 2), "NaN"),
+    (lambda: mmd.skill_hsic_reward(X[:3], Y[:3], BW), "at least 4"),
+    (lambda: mmd.skill_hsic_reward(X, Y[:9], BW), "same batch size"),
+    (lambda: mmd.skill_hsic_reward(X, NAN, BW), "NaN"),
     (lambda: mmd.particle_entropy_reward(X, X, 10), "k must be"),
     (lambda: mmd.particle_entropy_reward(X, X, 0), "k must be"),
     (lambda: mmd.particle_entropy_reward(X, X, 3, clip=-1.0), "clip"),
