@@ -146,8 +146,9 @@ class Args:
 
     # HUSD's disentanglement reward
     mmd_lambda: float | None = None
-    """weight lambda of the MMD reward (default: 15 on the maze, 1000 on URLB; the paper's values lie in [1e2, 1e4];
-    why: docs/husd.md and docs/urlb.md, "HUSD's lambda on URLB")"""
+    """weight lambda of the MMD reward (default: 15 on the maze; on URLB, per domain and --mmd-estimator, the pilots'
+    choice in URLB_LAMBDA, from results/urlb_pilot/mmd_share.json, walker's for a domain without a pilot; the paper's
+    values lie in [1e2, 1e4]; why: docs/urlb.md, "HUSD's lambda on URLB")"""
     intrinsic_reward_scale: float = 1.0
     """multiplies the whole pretraining reward r_entropy + lambda * r_mmd: the same objective, on another scale
     for the critic (1 = the paper's; the maze study's rescaled lambda runs use 15 / lambda)"""
@@ -781,6 +782,15 @@ def check_positive(flags: dict[str, int]) -> None:
         raise ValueError(f"these flags must be positive integers: {', '.join(bad)}")
 
 
+URLB_LAMBDA: dict[tuple[str, str], float] = {
+    ("walker", "incomplete"): 1000.0,
+    ("quadruped", "incomplete"): 100.0,
+}
+"""HUSD's URLB lambda per (domain, --mmd-estimator): the rule's choice from each domain's pilot
+(results/urlb_pilot/mmd_share.json, "choices"; tests/test_urlb_mmd.py ties the two). A domain without a pilot
+takes walker's."""
+
+
 def resolve_algorithm(args: Args) -> None:
     """HUSD's defaults and checks, after those every script shares: the skills by environment, kNN and MMD."""
     big = not args.is_maze
@@ -800,8 +810,13 @@ def resolve_algorithm(args: Args) -> None:
         raise ValueError(f"--knn-k must be below --batch-size ({args.batch_size}), got {args.knn_k}")
     if not all(b > 0 and math.isfinite(b) for b in args.mmd_bandwidths) or not args.mmd_bandwidths:
         raise ValueError(f"--mmd-bandwidths must be positive and finite, got {args.mmd_bandwidths}")
-    if args.mmd_lambda is None:  # the maze's value, and URLB's from the pilot (results/urlb_pilot/mmd_share.json)
-        args.mmd_lambda = 1000.0 if big else 15.0
+    if args.mmd_lambda is None:  # the maze's value, and URLB's from the pilots (URLB_LAMBDA)
+        domain = args.env_id.split("_", 1)[0] if big else ""  # walker, quadruped, jaco (env_id is canonical)
+        lam = URLB_LAMBDA.get((domain, args.mmd_estimator), URLB_LAMBDA.get(("walker", args.mmd_estimator)))
+        if big and lam is None:
+            raise ValueError(f"--mmd-estimator {args.mmd_estimator} has no piloted lambda on URLB (URLB_LAMBDA); "
+                             "pass --mmd-lambda")
+        args.mmd_lambda = lam if big else 15.0
     if args.mmd_lambda < 0 or not math.isfinite(args.mmd_lambda):
         raise ValueError(f"--mmd-lambda must be finite and >= 0, got {args.mmd_lambda}")
     if not (args.intrinsic_reward_scale > 0 and math.isfinite(args.intrinsic_reward_scale)):

@@ -57,6 +57,9 @@ class Args:
     """with --collect: the results folder (the runs keep their path below --collect)"""
     maze_reference: str = MAZE_REFERENCE
     """maze runs whose end-of-training ratio is drawn for reference ('' for none)"""
+    at_frames: int | None = None
+    """read every run as if it had stopped at this frame (a longer run of the pilot's configuration beside the
+    pilot's runs; default: each run's end)"""
 
 
 def events_scalars_csv(run_dir: Path) -> str:
@@ -118,8 +121,25 @@ def copy_config(src: Path, dst: Path) -> dict:
         text = text.replace('"cuda": true', '"cuda": false', 1)
         if json.loads(text) != {**cfg, "cuda": False}:
             raise ValueError(f"{src}: could not set its cuda field to the device used")
+    machine = {k: v for k, v in cfg.items() if isinstance(v, str) and v.startswith("/")}
+    for v in machine.values():  # a run launched with absolute folders: keep the part from its runs folder on
+        text = text.replace(json.dumps(v), json.dumps(portable_path(v)), 1)
+    if machine and json.loads(text) != {**cfg, **{k: portable_path(v) for k, v in machine.items()}}:
+        raise ValueError(f"{src}: could not rewrite its machine paths")
     dst.write_text(text)
     return cfg
+
+
+def portable_path(path: str) -> str:
+    """A machine's absolute path as the repository names it: relative to the repository when inside it, else
+    from its last `runs/` folder on (`/x/y/runs/urlb/...` -> `runs/urlb/...`), else the file's name."""
+    p = Path(path)
+    if p.is_relative_to(ROOT):
+        return str(p.relative_to(ROOT))
+    parts = p.parts
+    if "runs" in parts:
+        return str(Path(*parts[len(parts) - 1 - parts[::-1].index("runs"):]))
+    return p.name
 
 
 def read_scalars(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -151,10 +171,17 @@ class Share:
     run_dir: str | None = None
     """the run folder its config.json names (where it was trained), which a finetuning run's snapshot_path
     points into; None when the config has none"""
+    estimator: str = "incomplete"
+    """the MMD estimator it trained with (husd_ddpg.py --mmd-estimator; runs from before the flag: the paper's)"""
+
+    @property
+    def domain(self) -> str:
+        return self.env_id.split("_", 1)[0]
 
 
-def run_share(run_dir: Path, root: Path) -> Share | None:
-    """A HUSD pretraining run's MMD share, or None if it is not one or has no scalars.csv."""
+def run_share(run_dir: Path, root: Path, at_frames: int | None = None) -> Share | None:
+    """A HUSD pretraining run's MMD share, or None if it is not one or has no scalars.csv; `at_frames`: read as if
+    the run had stopped there (its logs after that frame left out), for a longer run beside shorter pilots."""
     cfg = json.loads((run_dir / "config.json").read_text())
     if cfg.get("mode") != "pretrain" or not str(cfg.get("exp_name", "")).startswith("husd"):
         return None
@@ -164,18 +191,24 @@ def run_share(run_dir: Path, root: Path) -> Share | None:
     missing = [t for t in TAGS if t not in sc]
     if missing:
         raise ValueError(f"{run_dir / 'scalars.csv'} lacks {missing}: was it written by husd_ddpg.py?")
+    frames = int(cfg["num_train_frames"])
+    if at_frames is not None and at_frames < frames:
+        sc = {t: (st[st <= at_frames], v[st <= at_frames]) for t, (st, v) in sc.items()}
+        frames = at_frames
     steps, ent_std = sc["charts/r_entropy_std"]
     s2, mmd_std = sc["charts/lambda_r_mmd_std"]
     if not np.array_equal(steps, s2):
         raise ValueError(f"{run_dir / 'scalars.csv'}: the two spreads are logged at different steps")
+    if not len(steps):
+        return None
     ratio = mmd_std / ent_std
     last = int(steps.max())
-    tail = steps >= last - TAIL * int(cfg["num_train_frames"])
-    end = {t: float(sc[t][1][sc[t][0] >= last - TAIL * int(cfg["num_train_frames"])].mean()) for t in TAGS}
+    tail = steps >= last - TAIL * frames
+    end = {t: float(sc[t][1][sc[t][0] >= last - TAIL * frames].mean()) for t in TAGS}
     end["ratio"] = float(ratio[tail].mean())
     return Share(str(run_dir.relative_to(root)), cfg["exp_name"], cfg["env_id"], int(cfg["seed"]),
                  float(cfg["mmd_lambda"]), cfg.get("mmd_skill_space", "raw"), last, end, (steps, ratio),
-                 cfg.get("run_dir"))
+                 cfg.get("run_dir"), cfg.get("mmd_estimator", "incomplete"))
 
 
 def name_base(root: Path, roots: list[Path]) -> Path:
@@ -184,7 +217,8 @@ def name_base(root: Path, roots: list[Path]) -> Path:
     return root.parent if len(roots) > 1 else root
 
 
-def find_shares(roots: list[Path], unlogged: list[tuple[str, str]] | None = None) -> list[Share]:
+def find_shares(roots: list[Path], unlogged: list[tuple[str, str]] | None = None,
+                at_frames: int | None = None) -> list[Share]:
     """The share of every HUSD pretraining run under `roots`; the HUSD pretraining runs without a scalars.csv go
     into `unlogged` as (run folder relative to its name_base, env_id) when a list is given."""
     shares = []
@@ -193,14 +227,14 @@ def find_shares(roots: list[Path], unlogged: list[tuple[str, str]] | None = None
             raise FileNotFoundError(f"--runs {root} is not a folder")
         base = name_base(root, roots)
         for cfg in sorted(root.rglob("config.json")):
-            s = run_share(cfg.parent, base)
+            s = run_share(cfg.parent, base, at_frames)
             if s is not None:
                 shares.append(s)
             elif unlogged is not None and not (cfg.parent / "scalars.csv").exists():
                 c = json.loads(cfg.read_text())
                 if c.get("mode") == "pretrain" and str(c.get("exp_name", "")).startswith("husd"):
                     unlogged.append((str(cfg.parent.relative_to(base)), str(c.get("env_id"))))
-    return sorted(shares, key=lambda s: (s.env_id, s.skill_space, s.mmd_lambda, s.exp_name, s.seed))
+    return sorted(shares, key=lambda s: (s.env_id, s.estimator, s.skill_space, s.mmd_lambda, s.exp_name, s.seed))
 
 
 def maze_ratio(folder: Path) -> float | None:
@@ -234,20 +268,29 @@ def skill_kernel_rows(bandwidths=BANDWIDTHS, skill_dim: int = 64, n: int = 100_0
 
 RULE = ("the smallest lambda of the paper's range {1e2, 1e3, 1e4} at which, with the default raw skill side, the "
         "MMD term varies within a batch at least as much as the entropy term (end-of-training ratio >= 1), as on "
-        "the maze at lambda 15")
+        "the maze at lambda 15; applied per domain and per MMD estimator")
 CANDIDATES = (1e2, 1e3, 1e4)
 
 
-def choose_lambda(shares: list[Share]) -> dict:
-    """RULE applied to the walker runs of the pilot: {"rule", "mmd_lambda" (None if no candidate qualifies),
-    "ratios" (candidate -> mean end-of-training ratio over seeds, raw skill side)}."""
+def choose_lambda(shares: list[Share], domain: str | None = None, estimator: str = "incomplete") -> dict:
+    """RULE applied to the runs of one domain (None: all the runs given) and estimator: {"rule", "mmd_lambda"
+    (None if no candidate qualifies), "ratios" (candidate -> mean end-of-training ratio over seeds, raw side)}."""
     ratios = {}
     for lam in CANDIDATES:
-        vals = [s.end["ratio"] for s in shares if s.mmd_lambda == lam and s.skill_space == "raw"]
+        vals = [s.end["ratio"] for s in shares if s.mmd_lambda == lam and s.skill_space == "raw"
+                and s.estimator == estimator and (domain is None or s.domain == domain)]
         if vals:
             ratios[lam] = float(np.mean(vals))
     chosen = next((lam for lam in sorted(ratios) if ratios[lam] >= 1.0), None)
     return {"rule": RULE, "mmd_lambda": chosen, "ratios": {f"{k:g}": round(v, 6) for k, v in ratios.items()}}
+
+
+def choose_lambdas(shares: list[Share]) -> dict[str, dict[str, dict]]:
+    """domain -> estimator -> choose_lambda, for every pair that has runs at a candidate lambda."""
+    out: dict[str, dict[str, dict]] = {}
+    for d, e in sorted({(s.domain, s.estimator) for s in shares if s.mmd_lambda in CANDIDATES}):
+        out.setdefault(d, {})[e] = choose_lambda(shares, d, e)
+    return out
 
 
 def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = True, command: str = "python urlb_mmd.py"
@@ -255,11 +298,13 @@ def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = Tru
     """mmd_share.json, .md and .png of these runs into `out`; `pilot`: the runs are the lambda pilot, and the
     rule's choice is part of the outputs (a study's grid chooses nothing)."""
     out.mkdir(parents=True, exist_ok=True)
-    choice = choose_lambda(shares)
-    payload = {"tail_fraction": TAIL, "maze_reference_ratio": maze, **({"choice": choice} if pilot else {}),
+    choices = choose_lambdas(shares)
+    payload = {"tail_fraction": TAIL, "maze_reference_ratio": maze,
+               **({"rule": RULE, "choices": choices} if pilot else {}),
                "skill_kernel": skill_kernel_rows(),
                "runs": [{"run": s.run, "exp_name": s.exp_name, "env_id": s.env_id, "seed": s.seed,
-                         "mmd_lambda": s.mmd_lambda, "mmd_skill_space": s.skill_space, "frames": s.frames,
+                         "mmd_lambda": s.mmd_lambda, "mmd_estimator": s.estimator, "mmd_skill_space": s.skill_space,
+                         "frames": s.frames,
                          **{k.removeprefix("charts/"): round(v, 6) for k, v in s.end.items()}} for s in shares]}
     (out / "mmd_share.json").write_text(json.dumps(payload, indent=2) + "\n")
     lines = ["# HUSD's MMD term against its entropy term", "",
@@ -270,17 +315,23 @@ def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = Tru
     if maze is not None:
         lines += ["", f"Reference: HUSD on the maze square_a at lambda = 15 (`{MAZE_REFERENCE}`, mean over seeds), "
                       f"ratio {maze:.2f}."]
-    lines += ["", "| run | lambda | skill space | frames | r_entropy | r_mmd | std r_entropy | std lambda r_mmd "
-                  "| ratio |", "|---|---|---|---|---|---|---|---|---|"]
+    lines += ["", "| run | lambda | estimator | skill space | frames | r_entropy | r_mmd | std r_entropy | "
+                  "std lambda r_mmd | ratio |", "|---|---|---|---|---|---|---|---|---|---|"]
     for s in shares:
         e = s.end
-        lines.append(f"| {s.run} | {s.mmd_lambda:g} | {s.skill_space} | {s.frames:,} | {e['charts/r_entropy']:.3g} "
+        lines.append(f"| {s.run} | {s.mmd_lambda:g} | {s.estimator} | {s.skill_space} | {s.frames:,} | "
+                     f"{e['charts/r_entropy']:.3g} "
                      f"| {e['charts/r_mmd']:.3g} | {e['charts/r_entropy_std']:.3g} | "
                      f"{e['charts/lambda_r_mmd_std']:.3g} | {e['ratio']:.3g} |")
     if pilot:
-        lines += ["", f"Rule for HUSD's URLB setting: {RULE}. Ratios (raw skill side): "
-                  + (", ".join(f"lambda {k}: {v:.3g}" for k, v in choice["ratios"].items()) or "none") + ". Chosen: "
-                  + (f"lambda = {choice['mmd_lambda']:g}." if choice["mmd_lambda"] is not None else "none qualifies.")]
+        lines += ["", f"Rule for HUSD's URLB setting: {RULE}.", "",
+                  "| domain | estimator | ratio at each candidate lambda (raw skill side, mean over seeds) | chosen |",
+                  "|---|---|---|---|"]
+        for d, per in choices.items():
+            for est, c in per.items():
+                lines.append(f"| {d} | {est} | " + (", ".join(f"lambda {k}: {v:.3g}" for k, v in c["ratios"].items()))
+                             + " | " + (f"{c['mmd_lambda']:g}" if c["mmd_lambda"] is not None else "none qualifies")
+                             + " |")
     kern = skill_kernel_rows()
     lines += ["", "## What the skill kernel can tell apart", "",
               "The skill side of the MMD, `k(z, z') = exp(-|z - z'|^2 / (2 sigma^2))` at HUSD's bandwidths. URLB: two "
@@ -328,11 +379,14 @@ def main(a: Args) -> None:
         for d in collect_runs(Path(a.collect), Path(a.into)):
             print(d)
         return
-    shares = find_shares([Path(r) for r in a.runs])
+    if a.at_frames is not None and a.at_frames < 1:
+        raise SystemExit(f"error: --at-frames must be a positive frame count, got {a.at_frames}")
+    shares = find_shares([Path(r) for r in a.runs], at_frames=a.at_frames)
     if not shares:
         raise SystemExit(f"no HUSD pretraining run with a scalars.csv under {', '.join(a.runs)}")
     maze = maze_ratio(ROOT / a.maze_reference) if a.maze_reference else None
-    report(shares, Path(a.out), maze, command=" ".join(["python urlb_mmd.py --runs", *a.runs, "--out", a.out]))
+    report(shares, Path(a.out), maze, command=" ".join(["python urlb_mmd.py --runs", *a.runs, "--out", a.out]
+                                                       + ([f"--at-frames {a.at_frames}"] if a.at_frames else [])))
     for s in shares:
         print(f"{s.run}: lambda {s.mmd_lambda:g} {s.skill_space}: ratio {s.end['ratio']:.3g}"
               f"{'' if math.isfinite(s.end['ratio']) else ' (not finite)'}")

@@ -17,11 +17,14 @@ import urlb_mmd
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def write_run(d, lam, space, steps, ent_std, mmd_std, frames, mode="pretrain", exp_name="husd_ddpg_x"):
+def write_run(d, lam, space, steps, ent_std, mmd_std, frames, mode="pretrain", exp_name="husd_ddpg_x",
+              env_id="walker", estimator=None):
     d.mkdir(parents=True)
-    (d / "config.json").write_text(json.dumps({"mode": mode, "exp_name": exp_name, "env_id": "walker", "seed": 0,
-                                               "mmd_lambda": lam, "mmd_skill_space": space,
-                                               "num_train_frames": frames}))
+    cfg = {"mode": mode, "exp_name": exp_name, "env_id": env_id, "seed": 0, "mmd_lambda": lam,
+           "mmd_skill_space": space, "num_train_frames": frames}
+    if estimator is not None:  # runs from before --mmd-estimator have none: the paper's
+        cfg["mmd_estimator"] = estimator
+    (d / "config.json").write_text(json.dumps(cfg))
     rows = ["tag,step,value"]
     for tag, vals in (("charts/r_entropy", np.ones(len(steps))), ("charts/r_mmd", np.full(len(steps), 1e-3)),
                       ("charts/r_entropy_std", ent_std), ("charts/lambda_r_mmd_std", mmd_std)):
@@ -45,7 +48,7 @@ def test_share_is_the_ratio_of_the_spreads_over_the_last_tenth(tmp_path):
     urlb_mmd.report(shares, tmp_path / "out", maze=1.5)
     out = json.loads((tmp_path / "out" / "mmd_share.json").read_text())
     assert out["runs"][0]["ratio"] == pytest.approx(shares[0].end["ratio"], abs=1e-6)
-    assert "| a/seed0 | 100 | raw | 20,000 |" in (tmp_path / "out" / "mmd_share.md").read_text()
+    assert "| a/seed0 | 100 | incomplete | raw | 20,000 |" in (tmp_path / "out" / "mmd_share.md").read_text()
 
 
 def test_share_rejects_a_scalars_file_without_the_spreads(tmp_path):
@@ -149,16 +152,48 @@ def test_the_rule_takes_the_smallest_candidate_whose_mmd_term_pulls_as_hard(tmp_
     assert urlb_mmd.choose_lambda(urlb_mmd.find_shares([tmp_path]))["mmd_lambda"] == 10000.0
 
 
-def test_husd_takes_the_pilots_lambda_on_urlb_and_15_on_the_maze():
+def test_the_rule_is_applied_per_domain_and_estimator_and_reads_a_longer_run_at_the_pilots_length(tmp_path):
+    steps = np.arange(1000, 20001, 1000)
+    ent = np.full(len(steps), 0.5)
+    early = np.where(steps <= 10000, 1.5, 0.5)  # a 20k-frame run whose share is 1.5 up to 10k frames, 0.5 after
+    write_run(tmp_path / "w100", 100.0, "raw", steps[:10], ent[:10], 0.5 * ent[:10], frames=10000)
+    write_run(tmp_path / "w1000", 1000.0, "raw", steps[:10], ent[:10], 2.0 * ent[:10], frames=10000)
+    write_run(tmp_path / "q100", 100.0, "raw", steps, ent, early * ent, frames=20000, env_id="quadruped")
+    write_run(tmp_path / "h1000", 1000.0, "raw", steps[:10], ent[:10], 0.3 * ent[:10], frames=10000,
+              estimator="hsic")
+    write_run(tmp_path / "h10000", 10000.0, "raw", steps[:10], ent[:10], 3.0 * ent[:10], frames=10000,
+              estimator="hsic")
+    at_end = urlb_mmd.choose_lambdas(urlb_mmd.find_shares([tmp_path]))
+    assert at_end["walker"]["incomplete"]["mmd_lambda"] == 1000.0
+    assert at_end["walker"]["hsic"]["mmd_lambda"] == 10000.0  # the estimators are not pooled
+    assert at_end["quadruped"]["incomplete"]["mmd_lambda"] is None  # 0.5 at its own end (20k)
+    at_10k = urlb_mmd.choose_lambdas(urlb_mmd.find_shares([tmp_path], at_frames=10000))
+    assert at_10k["quadruped"]["incomplete"]["mmd_lambda"] == 100.0  # 1.5 over 9k-10k
+    assert at_10k["walker"] == at_end["walker"]  # shorter runs are read at their end
+
+
+def test_husd_takes_the_pilots_lambda_per_domain_and_estimator_and_15_on_the_maze():
     import json as json_
     from pathlib import Path
 
     import husd_ddpg
 
-    chosen = json_.loads((Path(__file__).parent.parent / "results/urlb_pilot/mmd_share.json").read_text())["choice"]
-    urlb, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id="walker", hidden_dim=32, batch_size=64))
+    choices = json_.loads((Path(__file__).parent.parent / "results/urlb_pilot/mmd_share.json").read_text())["choices"]
+    chosen = {(d, e): c["mmd_lambda"] for d, per in choices.items() for e, c in per.items()}
+    assert husd_ddpg.URLB_LAMBDA == chosen  # the table is the pilots' choices, all of them
+    for (domain, estimator), lam in chosen.items():
+        got, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id=domain, hidden_dim=32, batch_size=64,
+                                                  mmd_estimator=estimator))
+        assert got.mmd_lambda == lam, (domain, estimator)
+    for estimator in ("incomplete", "hsic"):  # a domain without a pilot takes walker's; without walker's, an error
+        args = husd_ddpg.Args(env_id="jaco_reach_top_left", hidden_dim=32, batch_size=64, mmd_estimator=estimator)
+        if ("walker", estimator) in chosen:
+            assert husd_ddpg.resolve(args)[0].mmd_lambda == chosen[("walker", estimator)]
+        else:
+            with pytest.raises(ValueError, match="no piloted lambda on URLB"):
+                husd_ddpg.resolve(args)
     maze, _ = husd_ddpg.resolve(husd_ddpg.Args(hidden_dim=32, batch_size=64))
-    assert urlb.mmd_lambda == chosen["mmd_lambda"] and maze.mmd_lambda == 15.0
+    assert maze.mmd_lambda == 15.0
     given, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id="walker", hidden_dim=32, batch_size=64, mmd_lambda=15.0))
     assert given.mmd_lambda == 15.0
 
@@ -188,3 +223,18 @@ def test_collect_never_overwrites_a_different_committed_run(tmp_path):
     out = subprocess.run([sys.executable, str(ROOT / "urlb_mmd.py"), "--collect", str(src), "--into", str(results)],
                          capture_output=True, text=True, cwd=tmp_path)
     assert out.returncode != 0 and out.stderr.strip().count("\n") == 0 and "nothing copied" in out.stderr
+
+
+def test_collect_writes_no_machine_path_into_a_committed_config(tmp_path):
+    src = tmp_path / "src" / "pretrain" / "walker" / "husd_ddpg" / "seed0"
+    src.mkdir(parents=True)
+    cfg = {"exp_name": "husd_ddpg", "mode": "pretrain", "num_train_frames": 10, "seed": 0,
+           "run_dir": "/home/someone/study/runs/urlb/pretrain/walker/husd_ddpg/seed0",
+           "snapshot_path": str(urlb_mmd.ROOT / "results" / "x" / "snapshot_10.pt"), "env_id": "walker"}
+    (src / "config.json").write_text(json.dumps(cfg, indent=1))
+    (src / "done.json").write_text("{}")
+    urlb_mmd.collect_runs(tmp_path / "src", tmp_path / "dst")
+    got = json.loads((tmp_path / "dst" / "pretrain" / "walker" / "husd_ddpg" / "seed0" / "config.json").read_text())
+    assert got == {**cfg, "run_dir": "runs/urlb/pretrain/walker/husd_ddpg/seed0",
+                   "snapshot_path": "results/x/snapshot_10.pt"}
+    assert urlb_mmd.portable_path("/tmp/elsewhere/file.pt") == "file.pt"
