@@ -7,7 +7,7 @@ actuators' ranges, episodes are truncated after 1000 / 1000 / 250 steps, `reward
 `env.unwrapped.physics` is the dm_control physics. dm_control provides walker stand/walk/run and
 quadruped walk/run; walker_flip, quadruped_stand/jump and the four jaco reach tasks are built here from
 dm_control's own models, `rewards.tolerance`, and the `composer` / `manipulation` parts (Jaco arm and
-hand, Duplo brick, prop placer). See README "urlb_env.py" for every formula and constant.
+hand, Duplo brick, prop placer). See docs/urlb.md, "The 12 tasks: `urlb_env.py`", for every formula and constant.
 """
 
 from __future__ import annotations
@@ -16,6 +16,19 @@ import ctypes.util
 import os
 from pathlib import Path
 
+MUJOCO_GL_VALUES = ("egl", "osmesa", "glfw", "", "on", "enable", "enabled", "true", "1", "off", "disable", "disabled",
+                    "false", "0")
+"""the values of MUJOCO_GL that both MuJoCo and dm_control accept ("" and on ... 1: glfw; off ... 0: no rendering)"""
+
+
+def check_mujoco_gl() -> None:
+    """A MUJOCO_GL that MuJoCo or dm_control would refuse with a traceback on import is one clear ValueError."""
+    value = os.environ.get("MUJOCO_GL", "")
+    if value not in MUJOCO_GL_VALUES:
+        raise ValueError(f"MUJOCO_GL={value!r} is not a rendering backend MuJoCo and dm_control know; allowed: egl, "
+                         "osmesa or glfw, or MUJOCO_GL unset (the default: egl where libEGL exists, else osmesa)")
+
+
 # Rendering backend for videos: a default only, never forced (egl where libEGL exists, else osmesa).
 # It must be chosen before dm_control is imported; with neither library present nothing is set.
 if "MUJOCO_GL" not in os.environ:
@@ -23,6 +36,7 @@ if "MUJOCO_GL" not in os.environ:
         os.environ.setdefault("MUJOCO_GL", "egl")
     elif ctypes.util.find_library("OSMesa"):
         os.environ.setdefault("MUJOCO_GL", "osmesa")
+check_mujoco_gl()
 
 import gymnasium as gym  # noqa: E402
 import mujoco  # noqa: E402

@@ -1,7 +1,10 @@
 """urlb_env.py: the 12 URLB tasks and 3 domains; dimensions, episode lengths, custom rewards against their
 formulas recomputed from the physics, brick placement, determinism, errors, video."""
 
+import ast
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -148,3 +151,10 @@ def test_video_frames(tmp_path):
     env.close()
     gifs = list(tmp_path.glob("*.gif"))
     assert len(gifs) == 1 and gifs[0].stat().st_size > 1000
+
+
+def test_the_docstring_points_at_a_section_that_exists():
+    root = Path(urlb_env.__file__).parent
+    doc = " ".join(ast.get_docstring(ast.parse(Path(urlb_env.__file__).read_text())).split())
+    page, section = re.search(r'See (docs/\S+\.md), "([^"]+)"', doc).groups()
+    assert f"\n## {section}\n" in (root / page).read_text()
