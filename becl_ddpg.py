@@ -78,7 +78,8 @@ class Args:
     run_dir: str | None = None
     """the run folder (default: runs/<env_id>__<exp_name>__<seed>__<mode>)"""
     resume: bool = False
-    """continue the run in the run folder from its checkpoint.pt"""
+    """continue the run in the run folder from its checkpoint.pt (a folder without one, or none: the run starts
+    from frame 0, saying so; a finished run: nothing to do, and changed flags are refused as for an unfinished one)"""
     checkpoint_every: int = 0
     """write checkpoint.pt every this many frames, at the next episode end (0: only when the run ends)"""
     snapshot_path: str | None = None
@@ -95,7 +96,8 @@ class Args:
     """frames to run (default: 125,000 on the maze = 2,500 episodes x 50; 2,000,000 URLB pretraining;
     100,000 finetuning)"""
     num_seed_frames: int = 4000
-    """frames of uniformly random actions before the first update (finetuning: the skill sweep)"""
+    """frames before the first update, of uniformly random actions (pretraining; finetuning without a skill sweep);
+    finetuning's skill sweep acts with the policy and lasts skill_dim x sweep_steps_per_skill frames"""
     eval_every_frames: int = 10000
     """evaluate every this many frames (URLB)"""
     num_eval_episodes: int = 10
@@ -448,7 +450,10 @@ def main(args: Args) -> dict:
     """One pretraining or finetuning run, from the start or (--resume) from its checkpoint; returns done.json."""
     args, snapshot = resolve(args)
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.run_name
-    if args.resume and (run_dir / "done.json").exists():
+    if args.resume and (run_dir / "done.json").exists():  # complete: nothing to do, if the flags agree
+        config = run_dir / "config.json"
+        if config.exists():
+            refuse_other_flags(args, json.loads(config.read_text()), f"the finished run in {run_dir}")
         print(f"{run_dir} is already complete (done.json); nothing to do")
         return json.loads((run_dir / "done.json").read_text())
     checkpoint = open_run_dir(args, run_dir)  # what a --resume continues from, or None
@@ -461,8 +466,7 @@ def main(args: Args) -> dict:
     agent = Agent(args, obs_dim, act_dim, device)
     if snapshot is not None:
         load_pretrained(agent, snapshot, args, obs_dim, act_dim)
-    rb = ReplayBuffer(min(args.buffer_size, args.num_train_frames + args.num_train_frames // 10 + 10), obs_dim,
-                      act_dim, args.skill_dim, args.nstep, args.gamma)
+    rb = ReplayBuffer(replay_capacity(args), obs_dim, act_dim, args.skill_dim, args.nstep, args.gamma)
     candidates = sweep_skills(args) if args.mode == "finetune" else np.zeros((0, args.skill_dim), np.float32)
     loop = LoopState.start(args, device, len(candidates))  # counters, random streams, sweep scores
     if checkpoint is not None:
@@ -687,6 +691,9 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
             if given not in (None, "auto") and given != stored:
                 raise ValueError(f"--{k.replace('_', '-')}={given} disagrees with the snapshot's {stored}")
             setattr(args, k, stored)
+    elif args.snapshot_path:
+        raise ValueError(f"--snapshot-path is read only by finetuning (--mode finetune); pretraining starts from fresh "
+                         f"networks: drop --snapshot-path {args.snapshot_path}")
     big = not args.is_maze
     if args.num_train_frames is None:
         args.num_train_frames = 100_000 if args.mode == "finetune" else 2_000_000 if big else 125_000
@@ -698,25 +705,66 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
                     "hidden_dim": args.hidden_dim, "nstep": args.nstep, "update_every_steps": args.update_every_steps,
                     "num_eval_episodes": args.num_eval_episodes, "eval_every_frames": args.eval_every_frames,
                     "buffer_size": args.buffer_size, "num_eval_trajectories": args.num_eval_trajectories})
-    if args.num_seed_frames < 0 or args.checkpoint_every < 0:
-        raise ValueError("these flags must be positive integers: --num-seed-frames / --checkpoint-every (>= 0)")
+    check_positive({"seed": args.seed, "threads": args.threads, "num_seed_frames": args.num_seed_frames,
+                    "checkpoint_every": args.checkpoint_every}, least=0)
     # the DDPG core's hidden x hidden layers (the actor's, two Q heads with gradients and Adam's two moments, their
     # two targets): a lower bound of what the networks need, checked before anything is allocated
     need, ram = 14 * 4 * args.hidden_dim**2, os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     if need > ram:
         raise ValueError(f"--hidden-dim {args.hidden_dim} needs at least {need / 2**30:,.0f} GiB for its networks, "
                          f"more than this machine's {ram / 2**30:.0f} GiB of memory")
-    if not (0 < args.gamma <= 1 and 0 < args.critic_target_tau <= 1 and args.lr > 0 and args.stddev >= 0):
-        raise ValueError("need 0 < gamma <= 1, 0 < critic-target-tau <= 1, lr > 0 and stddev >= 0")
+    check_range(args, {"lr": (args.lr > 0, "> 0"), "gamma": (0 < args.gamma <= 1, "in (0, 1]"),
+                       "critic_target_tau": (0 < args.critic_target_tau <= 1, "in (0, 1]"),
+                       "stddev": (args.stddev >= 0, ">= 0"), "stddev_clip": (args.stddev_clip >= 0, ">= 0")})
     resolve_algorithm(args)
+    check_schedule(args)
     args.run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{args.mode}"
     return args, snapshot
 
 
-def check_positive(flags: dict[str, int]) -> None:
-    bad = [f"--{k.replace('_', '-')}={v}" for k, v in flags.items() if v < 1]
+def check_positive(flags: dict[str, int], least: int = 1) -> None:
+    bad = [f"--{k.replace('_', '-')}={v}" for k, v in flags.items() if v < least]
     if bad:
-        raise ValueError(f"these flags must be positive integers: {', '.join(bad)}")
+        kind = "positive integers" if least == 1 else f"integers >= {least}"
+        raise ValueError(f"these flags must be {kind}: {', '.join(bad)}")
+
+
+def check_range(args: Args, flags: dict[str, tuple[bool, str]]) -> None:
+    """{flag: (whether its value is allowed, what is allowed)}: each value must also be finite."""
+    for k, (ok, allowed) in flags.items():
+        value = getattr(args, k)
+        if not (ok and math.isfinite(value)):
+            raise ValueError(f"--{k.replace('_', '-')} must be finite and {allowed}, got {value}")
+
+
+def check_schedule(args: Args) -> None:
+    """Refuse the schedules that cannot do what a run is for: a finetuning run that ends inside its skill sweep (no
+    skill chosen), a batch larger than the replay buffer, no update."""
+    n, capacity, every = args.num_train_frames, replay_capacity(args), args.update_every_steps
+    skills = len(sweep_skills(args)) if args.mode == "finetune" else 0
+    sweep = skills * args.sweep_steps_per_skill
+    if sweep >= n:
+        raise ValueError(f"--num-train-frames {n} ends inside the skill sweep ({skills} skills x "
+                         f"--sweep-steps-per-skill {args.sweep_steps_per_skill} = {sweep} frames), so no skill would "
+                         f"be chosen; allowed: --num-train-frames > {sweep}, or a shorter sweep")
+    if args.batch_size > capacity:
+        held = (f"--buffer-size {args.buffer_size}" if capacity == args.buffer_size else
+                f"{capacity} rows, what --num-train-frames {n} fills")
+        raise ValueError(f"--batch-size {args.batch_size} is more than the replay buffer holds ({held}); allowed: "
+                         f"--batch-size <= {capacity}, or a larger --buffer-size / --num-train-frames")
+    last_update = n - n % every  # updates fall on the multiples of --update-every-steps from --num-seed-frames on
+    if last_update == 0:
+        raise ValueError(f"--update-every-steps {every} is more than --num-train-frames {n}: no update would run; "
+                         f"allowed: --update-every-steps <= {n}")
+    if args.num_seed_frames > last_update:
+        raise ValueError(f"--num-seed-frames {args.num_seed_frames} leaves no update: updates begin after the seed "
+                         f"frames and the run ends at --num-train-frames {n}; allowed: --num-seed-frames <= "
+                         f"{last_update}")
+
+
+def replay_capacity(args: Args) -> int:
+    """Rows of the replay buffer: --buffer-size, or all the run writes if fewer (its frames and episode ends)."""
+    return min(args.buffer_size, args.num_train_frames + args.num_train_frames // 10 + 10)
 
 
 def resolve_algorithm(args: Args) -> None:
@@ -731,6 +779,7 @@ def resolve_algorithm(args: Args) -> None:
     if args.from_scratch:
         del positive["skill_dim"]  # the control has none
     check_positive(positive)
+    check_range(args, {"becl_temperature": (args.becl_temperature > 0, "> 0")})
     if args.batch_size < 8:
         raise ValueError(f"--batch-size must be >= 8 for the contrastive loss, got {args.batch_size}")
 
@@ -747,8 +796,9 @@ def make_env(args: Args, seed: int, video_dir: Path | None = None):
 
 
 def open_run_dir(args: Args, run_dir: Path) -> dict | None:
-    """Make the run folder; with --resume, read its checkpoint (None: none there, the run starts afresh) and
-    refuse one whose flags differ. A non-empty folder without --resume is never overwritten."""
+    """Check the run folder; with --resume, read its checkpoint (None: none there, the run starts from frame 0,
+    saying so) and refuse one whose flags differ. A non-empty folder without --resume is never overwritten. The
+    folder itself is made by RunLog, once everything has been checked."""
     ckpt_path = run_dir / "checkpoint.pt"
     checkpoint = None
     if run_dir.exists() and any(run_dir.iterdir()):
@@ -761,13 +811,28 @@ def open_run_dir(args: Args, run_dir: Path) -> dict | None:
             except Exception as e:
                 raise ValueError(f"{ckpt_path} is unreadable ({e}); move it away to restart the run from "
                                  "scratch") from e
-            saved, now = checkpoint["args"], asdict(args)
-            defaults = {f.name: f.default for f in fields(Args)}  # a flag added after the checkpoint: its default
-            differ = [k for k in now if k not in RUN_CONTROL_FLAGS and saved.get(k, defaults[k]) != now[k]]
-            if differ:
-                raise ValueError(f"--resume: {', '.join(differ)} differ from the checkpointed run in {run_dir}")
-    run_dir.mkdir(parents=True, exist_ok=True)
+            refuse_other_flags(args, checkpoint["args"], f"the checkpointed run in {run_dir}")
+        elif (run_dir / "config.json").exists():
+            print(f"--resume: {run_dir} holds no checkpoint.pt (stopped before its first); the run starts again "
+                  "from frame 0")
+    if args.resume and checkpoint is None and not (run_dir / "config.json").exists():
+        print(f"--resume: no run in {run_dir} yet; it starts from frame 0")
     return checkpoint
+
+
+def refuse_other_flags(args: Args, saved: dict, where: str) -> None:
+    """--resume continues the same run only: refuse flags (but the run-control ones) that differ from `saved`, the
+    flags of a checkpoint or of a finished run's config.json."""
+    def as_json(d: dict) -> dict:  # as config.json keeps them: tuples as lists
+        return json.loads(json.dumps(d, default=str))
+
+    now, saved = as_json(asdict(args)), as_json(saved)
+    defaults = as_json({f.name: f.default for f in fields(Args)})  # a flag added after that run: its default
+    differ = [f"--{k.replace('_', '-')} ({saved.get(k, defaults[k])} there, {v} here)" for k, v in now.items()
+              if k not in RUN_CONTROL_FLAGS and saved.get(k, defaults[k]) != v]
+    if differ:
+        raise ValueError(f"--resume: {', '.join(differ)} differ from {where}; only run-control flags such as "
+                         "--threads or --checkpoint-every may change")
 
 
 def seed_everything(args: Args) -> torch.device:
@@ -856,9 +921,11 @@ def restore_checkpoint(checkpoint: dict, agent: Agent, rb: ReplayBuffer, loop: L
 
 
 def save_snapshot(agent: Agent, args: Args, obs_dim: int, act_dim: int, frame: int, run_dir: Path) -> None:
-    import urlb_env
+    domain = args.env_id
+    if not args.is_maze:  # the maze needs no MuJoCo
+        import urlb_env
 
-    domain = args.env_id if args.is_maze else urlb_env.domain_of(args.env_id)
+        domain = urlb_env.domain_of(args.env_id)
     atomic_save({"format": SNAPSHOT_FORMAT, "exp_name": args.exp_name, "env_id": args.env_id, "domain": domain,
                  "obs_dim": obs_dim, "act_dim": act_dim, "args": asdict(args), "frame": frame, **agent.pretrained()},
                 run_dir / f"snapshot_{frame}.pt")
@@ -920,6 +987,7 @@ class RunLog:
     both files up to its checkpoint and logs the later ones again."""
 
     def __init__(self, args: Args, run_dir: Path, device: torch.device, resumed_at: int | None):
+        run_dir.mkdir(parents=True, exist_ok=True)  # the first write of the run, after every check
         config = write_config(args, run_dir, device, resumed_at)
         self.track = args.track
         if args.track:

@@ -197,7 +197,7 @@ def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     path = tmp_path / "split" / "checkpoint.pt"
     seed = ckpt["args"].pop("seed")
     torch.save(ckpt, path)
-    with pytest.raises(ValueError, match="--resume: seed differ"):
+    with pytest.raises(ValueError, match=r"--resume: --seed \(1 there, 3 here\) differ"):
         run(script, tmp_path / "split", checkpoint_every=300, resume=True, **kw)
     ckpt["args"]["seed"] = seed
     del ckpt["args"]["stddev"]  # left at its default by this run, so the resume goes on

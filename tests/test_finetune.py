@@ -127,7 +127,7 @@ def test_loading_a_snapshot_keeps_actor_and_critic_trunk_and_resets_the_heads(sc
     monkeypatch.setattr(mod.Agent, "update", update)
     snap = torch.load(walker_snapshots[script], weights_only=False)
     with pytest.raises(FirstUpdate):
-        run(script, tmp_path, snapshot_path=str(walker_snapshots[script]), num_train_frames=400,
+        run(script, tmp_path, snapshot_path=str(walker_snapshots[script]), num_train_frames=1000,  # past BeCL's sweep
             eval_every_frames=10**6, **sweep_flags(script, 2, 50), **FT)
     assert all(torch.equal(seen["actor"][k], v) for k, v in snap["actor"].items())
     for k, v in snap["critic"].items():

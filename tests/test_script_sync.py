@@ -19,7 +19,8 @@ SHARED = [
     "weight_init", "mlp", "Actor", "Critic", "explore", "Agent.act", "Agent.update_critic", "Agent.update_actor",
     "Agent.update", "ReplayBuffer", "to_torch", "main", "choose_skill", "evaluate_and_log", "evaluate",
     # the plumbing
-    "resolve", "check_positive", "make_env", "open_run_dir", "seed_everything", "LoopState", "save_checkpoint",
+    "resolve", "check_positive", "check_range", "check_schedule", "replay_capacity", "make_env", "open_run_dir",
+    "refuse_other_flags", "seed_everything", "LoopState", "save_checkpoint",
     "restore_checkpoint", "save_snapshot", "load_snapshot", "load_pretrained", "atomic_save", "atomic_write_json",
     "RunLog", "write_config", "cpu_model", "git_commit", "<main guard>", "SNAPSHOT_FORMAT", "RUN_CONTROL_FLAGS",
     "LOG_EVERY",
