@@ -546,8 +546,10 @@ def main(args: Args) -> dict:
                 save_checkpoint(run_dir, args, agent, rb, loop, env, eval_env, time.time() - start_time)
             obs, _ = env.reset()
             ep_return, ep_len, first = 0.0, 0, True
-    bar.close()
     check_finite(loop.sums, loop.step)
+    if not args.is_maze and loop.step % args.eval_every_frames != 0:  # the last frame's, counted in the timings
+        evaluate_and_log(agent, eval_env, args, loop, log, bar)
+    bar.close()
 
     # time_s: the whole run across resumes (None if an earlier process did not record its share)
     this_process = time.time() - start_time
@@ -560,8 +562,6 @@ def main(args: Args) -> dict:
         print(f"coverage (bins 0.5 / 0.1): {result['coverage_0.5']:.3f} / {result['coverage_0.1']:.3f}; skill accuracy "
               f"from final states {result['final_state_accuracy']:.3f}, from trajectories "
               f"{result['trajectory_accuracy']:.3f} (chance {result['chance']:.3f}); picture: {run_dir / 'skills.png'}")
-    elif loop.step % args.eval_every_frames != 0:
-        evaluate_and_log(agent, eval_env, args, loop, log, bar)
     env.close()
     if eval_env is not None:
         eval_env.close()  # writes the video of the last evaluation episode
@@ -1010,7 +1010,8 @@ class RunLog:
                        name=args.run_name, id=args.run_name, resume="allow", dir=str(run_dir))
         from torch.utils.tensorboard import SummaryWriter
 
-        self.writer = SummaryWriter(str(run_dir))
+        # a resumed run's events replace those a killed process logged after the checkpoint
+        self.writer = SummaryWriter(str(run_dir), purge_step=None if resumed_at is None else resumed_at + 1)
         self.eval_csv, self.scalars_csv = run_dir / "eval.csv", run_dir / "scalars.csv"
         keep = []  # rows written before the checkpoint survive a resume; later ones are redone
         if resumed_at is not None and self.eval_csv.exists():

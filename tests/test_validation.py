@@ -7,12 +7,14 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 import torch
-from conftest import SCRIPTS, TINY, load, run
+from conftest import SCRIPTS, TINY, crash_after, load, run
 
+import maze_env
 import urlb_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -173,3 +175,47 @@ def test_without_resume_nothing_is_said(tmp_path, capsys):
     mod = load("husd_ddpg")
     assert mod.open_run_dir(mod.Args(), tmp_path / "r") is None
     assert capsys.readouterr().out == ""
+
+
+@pytest.mark.slow
+def test_done_json_counts_the_last_evaluation(tmp_path, monkeypatch):
+    """The last frame is no evaluation frame: its evaluation runs before done.json is filled, inside its timings."""
+    mod = load("husd_ddpg")
+    real = mod.evaluate
+
+    def slow_evaluate(*a, **k):
+        time.sleep(0.5)
+        return real(*a, **k)
+
+    monkeypatch.setattr(mod, "evaluate", slow_evaluate)
+    res = run("husd_ddpg", tmp_path, env_id="walker", num_train_frames=300, num_seed_frames=100, buffer_size=5000,
+              eval_every_frames=10**6, num_eval_episodes=1)
+    assert [line.split(",")[0] for line in (tmp_path / "eval.csv").read_text().splitlines()] == ["frame", "300"]
+    assert json.loads((tmp_path / "done.json").read_text()) == res
+    assert res["eval_time_s"] >= 0.5 and res["time_s"] > res["eval_time_s"]  # before: 0.0, and time_s without it
+
+
+@pytest.mark.slow
+def test_tensorboard_after_a_resume_holds_each_step_once(tmp_path, monkeypatch):
+    """The killed process's events after the checkpoint are purged: each episode's return appears once."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    mod = load("husd_ddpg")
+    logs = []
+    real_init = mod.RunLog.__init__
+
+    def keep(self, *a, **k):
+        real_init(self, *a, **k)
+        logs.append(self)
+
+    monkeypatch.setattr(mod.RunLog, "__init__", keep)
+    kw = {"env_id": "square_a", "num_train_frames": 1000, "num_eval_trajectories": 2, "checkpoint_every": 300}
+    undo = crash_after(monkeypatch, maze_env.MazeEnv, 780)
+    with pytest.raises(KeyboardInterrupt):
+        run("husd_ddpg", tmp_path, **kw)
+    undo()
+    logs[0].writer.close()  # what the killed process had logged reached the disk (its checkpoint: frame 600)
+    run("husd_ddpg", tmp_path, resume=True, **kw)
+    acc = EventAccumulator(str(tmp_path))
+    acc.Reload()
+    assert [e.step for e in acc.Scalars("charts/episodic_return")] == list(range(50, 1001, 50))
