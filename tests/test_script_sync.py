@@ -26,9 +26,10 @@ SHARED = [
     "LOG_EVERY",
 ]
 """top-level names (and Agent's methods) whose source must be identical in every script"""
-DIFF_BOUND = {"husd_ddpg": 100, "apt_ddpg": 185, "becl_ddpg": 190, "moss_ddpg": 170}
-"""the most lines `diff cic_ddpg.py <script>` may add and remove: HUSD's MMD term, APT's ICM and missing skills,
-BeCL's one-hot skills and contrastive steps, MOSS's half skills and mode schedule"""
+DIFF_BOUND = {"husd_ddpg": 115, "apt_ddpg": 185, "becl_ddpg": 190, "moss_ddpg": 170}
+"""the most lines `diff cic_ddpg.py <script>` may add and remove: HUSD's MMD term (its two estimators, lambda per
+domain), APT's ICM and missing skills, BeCL's one-hot skills and contrastive steps, MOSS's half skills and mode
+schedule"""
 
 
 def source(script):
