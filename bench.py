@@ -126,6 +126,7 @@ def bench_mmd(reps: int = 40) -> None:
     x, y = torch.cat([s, z], 1), torch.cat([s, zp], 1)
     fns = {
         "skill_mmd_reward": lambda: mmd.skill_mmd_reward(s, z, zp, bw, R),
+        "skill_hsic_reward": lambda: mmd.skill_hsic_reward(s, z, bw),
         "mmd2_incomplete": lambda: mmd.mmd2_incomplete(x, y, bw, R),
         "mmd2_unbiased": lambda: mmd.mmd2_unbiased(x, y, bw),
         "particle_entropy_reward": lambda: mmd.particle_entropy_reward(s, s, 16),
@@ -141,6 +142,12 @@ def bench_mmd(reps: int = 40) -> None:
                                  "mmd2_unbiased": lambda xs=xs, ys=ys: mmd.mmd2_unbiased(xs, ys, bw)},
                                 max(5, reps // 8), warmup=1)
         scaling[n] = {**m, "ratio": m["mmd2_unbiased"] / m["mmd2_incomplete"]}
+    # The reduced study's size: batch and width 256 (R capped at B / 2 - 1 as husd_ddpg.py does)
+    b2 = 256
+    s2, z2, zp2 = s[:b2], z[:b2], zp[:b2]
+    small = interleaved_medians({"skill_mmd_reward": lambda: mmd.skill_mmd_reward(s2, z2, zp2, bw, b2 // 2 - 1),
+                                 "skill_hsic_reward": lambda: mmd.skill_hsic_reward(s2, z2, bw),
+                                 "ddpg_update": _ddpg_update_fn(hidden=b2, batch=b2)}, reps)
     ddpg = med["ddpg_update"]
     rows = [f"| `{name}` | {t * 1e3:.2f} | {100 * t / ddpg:.1f}% |" for name, t in med.items()]
     ratio = med["mmd2_unbiased"] / med["mmd2_incomplete"]
@@ -150,14 +157,20 @@ def bench_mmd(reps: int = 40) -> None:
         "interleaved calls.", "",
         "| call | median ms | share of a DDPG update |", "|---|---|---|", *rows, "",
         f"`skill_mmd_reward` / DDPG update = {med['skill_mmd_reward'] / ddpg:.3f}; "
+        f"`skill_hsic_reward` / DDPG update = {med['skill_hsic_reward'] / ddpg:.3f}; "
         f"complete / incomplete = {ratio:.2f}x.", "",
+        f"At the reduced study's size (B = width = {b2}, R = {b2 // 2 - 1}; median of {reps} interleaved calls):", "",
+        "| call | median ms | share of a DDPG update (width 256, batch 256) |", "|---|---|---|",
+        *[f"| `{name}` | {t * 1e3:.2f} | {100 * t / small['ddpg_update']:.1f}% |" for name, t in small.items()], "",
         "| N (R = 250) | `mmd2_incomplete` ms | `mmd2_unbiased` ms | complete / incomplete |", "|---|---|---|---|",
         f"| {B} | {med['mmd2_incomplete'] * 1e3:.1f} | {med['mmd2_unbiased'] * 1e3:.1f} | {ratio:.2f}x |",
         *[f"| {n} | {m['mmd2_incomplete'] * 1e3:.1f} | {m['mmd2_unbiased'] * 1e3:.1f} | {m['ratio']:.2f}x |"
           for n, m in scaling.items()],
     ])
     write("mmd", {"B": B, "R": R, "L": 5, "dim": dim, "reps": reps, "median_s": med,
-                  "reward_over_ddpg": med["skill_mmd_reward"] / ddpg, "complete_over_incomplete": ratio,
+                  "reward_over_ddpg": med["skill_mmd_reward"] / ddpg,
+                  "hsic_over_ddpg": med["skill_hsic_reward"] / ddpg, "small": {"B": b2, "median_s": small},
+                  "complete_over_incomplete": ratio,
                   "scaling": scaling}, table)
 
 

@@ -362,16 +362,22 @@ def skill_hsic_reward(state_feat: Tensor, skill_feat: Tensor, bandwidths: Tensor
     #     K[i, j] = k(s_i, s_j), L[i, j] = k(z_i, z_j) for i != j, 0 on the diagonal
     #     Lc[i, j] = L[i, j] - sum(L[i, :]) / (N - 2) - sum(L[:, j]) / (N - 2) + sum(L) / ((N - 1)(N - 2)), Lc[i, i] = 0
     #     r[i] = mean over sigma of sum(K[i, j] * Lc[i, j] for j != i) / (N - 3)
+    # Expanding Lc, the sum over j needs only row sums and one matrix-vector product per bandwidth:
+    #     sum_j K_ij Lc_ij = (K o L)_i. - L_i. K_i. / (N - 2) - (K L_.)_i / (N - 2) + L_.. K_i. / ((N - 1)(N - 2)),
+    # with K and L zero on the diagonal; the kernels are exp(0) = 1 there, so the diagonal is subtracted.
     with torch.no_grad():
-        K = gaussian_kernel(sq_dists(state_feat, state_feat), bw)  # (L, N, N), diagonal 1
-        Lz = gaussian_kernel(sq_dists(skill_feat, skill_feat), bw)
-        eye = torch.eye(N, dtype=torch.bool, device=state_feat.device)
-        Lz.masked_fill_(eye, 0.0)
-        row = Lz.sum(2, keepdim=True)  # (L, N, 1); L is symmetric, so the column sums are row.mT
-        total = row.sum(1, keepdim=True)  # (L, 1, 1)
-        Lz.sub_(row / (N - 2)).sub_(row.mT / (N - 2)).add_(total / ((N - 1) * (N - 2)))
-        Lz.masked_fill_(eye, 0.0)
-        return (K * Lz).sum(2).mean(0) / (N - 3)
+        ds, dz = sq_dists(state_feat, state_feat), sq_dists(skill_feat, skill_feat)  # exact zero diagonals
+        K, Lz = torch.empty_like(ds), torch.empty_like(dz)
+        floor = _exp_floor(ds.dtype)
+        r = ds.new_zeros(N)
+        for c in (-0.5 / bw**2).tolist():  # one bandwidth at a time into reused buffers
+            torch.mul(ds, c, out=K).clamp_(min=floor).exp_()
+            torch.mul(dz, c, out=Lz).clamp_(min=floor).exp_()
+            k_row, l_row = K.sum(1) - 1.0, Lz.sum(1) - 1.0
+            kl_row = torch.einsum("ij,ij->i", K, Lz) - 1.0
+            k_l = K @ l_row - l_row
+            r += kl_row - (l_row * k_row + k_l) / (N - 2) + l_row.sum() * k_row / ((N - 1) * (N - 2))
+        return r / (bw.numel() * (N - 3))
 
 
 # ---------------------------------------------------------------------------------------------
