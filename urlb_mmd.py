@@ -282,7 +282,13 @@ def choose_lambda(shares: list[Share], domain: str | None = None, estimator: str
         if vals:
             ratios[lam] = float(np.mean(vals))
     chosen = next((lam for lam in sorted(ratios) if ratios[lam] >= 1.0), None)
-    return {"rule": RULE, "mmd_lambda": chosen, "ratios": {f"{k:g}": round(v, 6) for k, v in ratios.items()}}
+    # a smaller candidate that was not run could qualify: only one below a run candidate whose share is under 1
+    # counts as under 1 too (the share grows with lambda in every pilot)
+    below = [c for c in CANDIDATES if chosen is not None and c < chosen and c not in ratios
+             and not any(r < 1.0 and c < lam for lam, r in ratios.items())]
+    return {"rule": RULE, "mmd_lambda": None if below else chosen,
+            "ratios": {f"{k:g}": round(v, 6) for k, v in ratios.items()},
+            **({"not_run": [f"{c:g}" for c in below]} if below else {})}
 
 
 def choose_lambdas(shares: list[Share]) -> dict[str, dict[str, dict]]:
@@ -329,9 +335,10 @@ def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = Tru
                   "|---|---|---|---|"]
         for d, per in choices.items():
             for est, c in per.items():
+                none = ("none yet: lambda " + ", ".join(c["not_run"]) + " not piloted") if "not_run" in c \
+                    else "none qualifies"
                 lines.append(f"| {d} | {est} | " + (", ".join(f"lambda {k}: {v:.3g}" for k, v in c["ratios"].items()))
-                             + " | " + (f"{c['mmd_lambda']:g}" if c["mmd_lambda"] is not None else "none qualifies")
-                             + " |")
+                             + " | " + (f"{c['mmd_lambda']:g}" if c["mmd_lambda"] is not None else none) + " |")
     kern = skill_kernel_rows()
     lines += ["", "## What the skill kernel can tell apart", "",
               "The skill side of the MMD, `k(z, z') = exp(-|z - z'|^2 / (2 sigma^2))` at HUSD's bandwidths. URLB: two "

@@ -167,6 +167,13 @@ def test_the_rule_is_applied_per_domain_and_estimator_and_reads_a_longer_run_at_
     assert at_end["walker"]["incomplete"]["mmd_lambda"] == 1000.0
     assert at_end["walker"]["hsic"]["mmd_lambda"] == 10000.0  # the estimators are not pooled
     assert at_end["quadruped"]["incomplete"]["mmd_lambda"] is None  # 0.5 at its own end (20k)
+    # hsic at 1e4 qualifies, and 1e2 (not run) lies below 1e3, whose share is under 1: 1e4 is the choice;
+    # quadruped's hsic at 1e3 alone cannot choose, since 1e2 was not run and could qualify
+    write_run(tmp_path / "qh1000", 1000.0, "raw", steps[:10], ent[:10], 2.0 * ent[:10], frames=10000,
+              env_id="quadruped", estimator="hsic")
+    at_end = urlb_mmd.choose_lambdas(urlb_mmd.find_shares([tmp_path]))
+    assert at_end["quadruped"]["hsic"]["mmd_lambda"] is None and at_end["quadruped"]["hsic"]["not_run"] == ["100"]
+    assert at_end["walker"]["hsic"]["mmd_lambda"] == 10000.0 and "not_run" not in at_end["walker"]["hsic"]
     at_10k = urlb_mmd.choose_lambdas(urlb_mmd.find_shares([tmp_path], at_frames=10000))
     assert at_10k["quadruped"]["incomplete"]["mmd_lambda"] == 100.0  # 1.5 over 9k-10k
     assert at_10k["walker"] == at_end["walker"]  # shorter runs are read at their end
@@ -179,7 +186,8 @@ def test_husd_takes_the_pilots_lambda_per_domain_and_estimator_and_15_on_the_maz
     import husd_ddpg
 
     choices = json_.loads((Path(__file__).parent.parent / "results/urlb_pilot/mmd_share.json").read_text())["choices"]
-    chosen = {(d, e): c["mmd_lambda"] for d, per in choices.items() for e, c in per.items()}
+    chosen = {(d, e): c["mmd_lambda"] for d, per in choices.items() for e, c in per.items()
+              if c["mmd_lambda"] is not None}
     assert husd_ddpg.URLB_LAMBDA == chosen  # the table is the pilots' choices, all of them
     for (domain, estimator), lam in chosen.items():
         got, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id=domain, hidden_dim=32, batch_size=64,
