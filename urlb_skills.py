@@ -58,14 +58,15 @@ def script_of(exp_name: str) -> str:
     raise ValueError(f"exp_name {exp_name!r} names none of the scripts {', '.join(SCRIPTS)} (nor one with a suffix)")
 
 
-def load_agent(path: Path):
-    """(module, args, agent) of the snapshot's algorithm, its actor loaded."""
+def load_agent(path: Path, urlb_only: bool = True):
+    """(module, args, agent, snapshot) of the snapshot's algorithm, its actor loaded; `urlb_only=False` also
+    takes a maze snapshot."""
     if not path.is_file():
         raise FileNotFoundError(f"no snapshot at {path}")
     snap = torch.load(path, map_location="cpu", weights_only=False)
     if not isinstance(snap, dict) or "actor" not in snap or "exp_name" not in snap:
         raise ValueError(f"{path} is not a snapshot written by the algorithm scripts")
-    if snap["domain"] not in urlb_env.DOMAINS:
+    if urlb_only and snap["domain"] not in urlb_env.DOMAINS:
         raise ValueError(f"{path} was pretrained on {snap['domain']!r}, not a URLB domain; the maze writes its own "
                          "skills.png")
     mod = importlib.import_module(script_of(snap["exp_name"]))

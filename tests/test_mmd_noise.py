@@ -51,6 +51,7 @@ def test_the_tool_end_to_end_on_a_tiny_husd_snapshot(walker_snapshots, tmp_path)
     assert 0 <= inc["zprime_share"] <= 1 and -1 <= inc["reliability_zprime"] <= 1
     assert hs["reliability_zprime"] == 1.0 and inc["std"] > 0 and hs["std"] > 0
     md = (tmp_path / "noise.md").read_text()
-    assert f"--snapshots {snap}" in md and "| husd_ddpg seed" in md
+    assert (f"`python mmd_noise.py --out {tmp_path} --batches 3 --permutations 4 --pool-episodes 6 "
+            f"--buffer-frames 5000 --snapshots {snap}`") in md and "| husd_ddpg seed" in md
     with pytest.raises(ValueError, match="--batches"):
         mmd_noise.main(mmd_noise.Args(snapshots=[str(snap)], out=str(tmp_path / "x"), batches=1))
