@@ -15,6 +15,21 @@ rliable's own (numpy's legacy global generator seeded with `seed`, the indices i
 them), so the intervals are rliable's to the last digit; otherwise the resampling is the same but the
 draws are not rliable's (one draw for each method), and the intervals agree with rliable's to Monte Carlo
 error. tests/test_verdicts.py checks both against rliable itself.
+
+    comparison = compare(a, b, reps, seed, tails=True)               # with the verdict's tail probability
+    comparison = cluster_compare(a, b, blocks_a, blocks_b, reps, seed)   # pretraining seeds resampled
+
+`tail`: how near a verdict is to the rule's cutoff. The rule's "interval above 0" is "fewer than CUTOFF (2.5%)
+of the replications at or below 0"; the share of them on that wrong side is the verdict's tail probability, a
+Monte Carlo estimate with the binomial error sqrt(p (1 - p) / reps), and a verdict whose deciding tail lies
+within BORDERLINE_ERRORS such errors of the cutoff is borderline: another bootstrap seed may give the other word.
+
+`cluster_compare`: the stratified bootstrap resamples each task's runs on their own, but a pretrained method's
+runs of one seed on a domain's tasks all start from the same snapshot, so they are not independent. The cluster
+bootstrap resamples whole seeds instead: within each block of tasks (the tasks whose runs share a seed's
+snapshot) one draw of seeds picks the rows of every task of the block; blocks and the two methods are drawn
+independently. With n seeds a block has only C(2n - 1, n) distinct resamples (10 for 3 seeds): its intervals
+are wide and coarse.
 """
 
 from __future__ import annotations
@@ -34,6 +49,11 @@ MIN_RUNS = 2
 """a side with fewer runs than this gets "cannot tell" whatever its intervals: one run has no spread to resample,
 so its bootstrap intervals shrink to the point estimate"""
 Statistic = Literal["iqm", "mean"]
+CUTOFF = 0.025
+"""the rule's tail: a 95% percentile interval lies above 0 (0.5) when fewer than this share of the replications
+lie at or below it"""
+BORDERLINE_ERRORS = 2.0
+"""a verdict is borderline when CUTOFF lies within this many Monte Carlo errors of its deciding tail probability"""
 
 
 @contextlib.contextmanager
@@ -118,21 +138,97 @@ def verdict(difference: list[float], improvement: list[float]) -> str:
     return "cannot tell"
 
 
-def compare(a: np.ndarray, b: np.ndarray, reps: int, seed: int, statistic: Statistic = "iqm") -> dict:
+def compare(a: np.ndarray, b: np.ndarray, reps: int, seed: int, statistic: Statistic = "iqm",
+            tails: bool = False) -> dict:
     """A against B, from their (runs, tasks) score matrices (the same tasks, in the same order):
-    {"difference": [point, low, high], "improvement": [point, low, high], "verdict"}, 95% percentile intervals."""
+    {"difference": [point, low, high], "improvement": [point, low, high], "verdict"}, 95% percentile intervals;
+    with `tails`, "tail" too (`tail`)."""
+    a, b = check_pair(a, b)
+    ia, ib = bootstrap_indices(a.shape, b.shape, reps, seed)
+    return summarise(a, b, resample(a, ia), resample(b, ib), statistic, tails)
+
+
+def check_pair(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1]:
         raise ValueError(f"compare needs two (runs, tasks) matrices with the same tasks, got {a.shape} and {b.shape}")
-    ia, ib = bootstrap_indices(a.shape, b.shape, reps, seed)
-    ra, rb = resample(a, ia), resample(b, ib)
+    return a, b
+
+
+def summarise(a: np.ndarray, b: np.ndarray, ra: np.ndarray, rb: np.ndarray, statistic: Statistic,
+              tails: bool = False) -> dict:
+    """The comparison of `compare` from the resampled matrices ra, rb (reps, runs, tasks) of a and b."""
     diff = aggregate(ra, statistic) - aggregate(rb, statistic)
     poi = probability_of_improvement(ra, rb)
     out = {"difference": [float(aggregate(a, statistic) - aggregate(b, statistic)), *map(float, np.percentile(
         diff, [2.5, 97.5]))], "improvement": [float(probability_of_improvement(a, b)), *map(float, np.percentile(
             poi, [2.5, 97.5]))]}
     few = min(len(a), len(b)) < MIN_RUNS
-    return {**out, "verdict": "cannot tell" if few else verdict(out["difference"], out["improvement"])}
+    out["verdict"] = "cannot tell" if few else verdict(out["difference"], out["improvement"])
+    if tails:
+        out["tail"] = tail(diff, poi, out["verdict"], out["difference"][0], out["improvement"][0], few)
+    return out
+
+
+def mc_error(p: float, n: int) -> float:
+    """The Monte Carlo (binomial) standard error of a share p estimated from n independent replications."""
+    return math.sqrt(p * (1.0 - p) / n)
+
+
+def tail(diff: np.ndarray, poi: np.ndarray, word: str, point_diff: float, point_poi: float, few: bool = False
+         ) -> dict:
+    """The tail probabilities of a verdict from the replications of the difference and of P(A > B): on the side of
+    the verdict ("ahead": the shares of replications with a difference <= 0 and with P(A > B) <= 0.5; "behind":
+    >= 0 and >= 0.5; "cannot tell": the side of the point difference, of P(A > B) where the difference is 0),
+    each [p, Monte Carlo error], the share exactly at the cutoff, the deciding one (the larger: the verdict of its
+    side holds while both are below CUTOFF), whether the verdict is borderline (CUTOFF within BORDERLINE_ERRORS
+    errors of the deciding tail) and whether it hangs on the replications exactly at the cutoff ("on_ties": not
+    of that side, but with them counted on the right side it would be). Neither flag with a side below MIN_RUNS
+    runs, whose verdict is "cannot tell" whatever its tails."""
+    side = word if word != "cannot tell" else (
+        "ahead" if point_diff > 0 or (point_diff == 0 and point_poi >= 0.5) else "behind")
+    n = diff.shape[0]
+    out: dict = {"side": side}
+    for name, x, cut in (("difference", diff, 0.0), ("improvement", poi, 0.5)):
+        p = float(np.mean(x <= cut) if side == "ahead" else np.mean(x >= cut))
+        out[name] = [p, mc_error(p, n)]
+        out[f"{name}_at_cutoff"] = float(np.mean(x == cut))
+    out["decisive"] = "improvement" if out["improvement"][0] > out["difference"][0] else "difference"
+    p, se = out[out["decisive"]]
+    out["borderline"] = bool(not few and abs(p - CUTOFF) <= BORDERLINE_ERRORS * se)
+    strict = max(out[k][0] - out[f"{k}_at_cutoff"] for k in ("difference", "improvement"))
+    out["on_ties"] = bool(not few and strict < CUTOFF <= p)
+    return out
+
+
+def check_blocks(blocks: list[list[int]], tasks: int) -> list[list[int]]:
+    """blocks as lists of column indices; they must partition range(tasks)."""
+    blocks = [[int(i) for i in blk] for blk in blocks]
+    if sorted(i for blk in blocks for i in blk) != list(range(tasks)) or any(not blk for blk in blocks):
+        raise ValueError(f"the blocks {blocks} are not a partition of the {tasks} task columns")
+    return blocks
+
+
+def cluster_indices(runs: int, tasks: int, blocks: list[list[int]], reps: int, rng: np.random.Generator
+                    ) -> np.ndarray:
+    """(reps, runs, tasks) row indices of a cluster bootstrap: for each block of task columns (in order), one draw
+    of `runs` rows with replacement per replication, the same rows for every task of the block."""
+    idx = np.empty((reps, runs, tasks), dtype=np.int64)
+    for blk in check_blocks(blocks, tasks):
+        idx[:, :, blk] = rng.integers(0, runs, (reps, runs))[:, :, None]
+    return idx
+
+
+def cluster_compare(a: np.ndarray, b: np.ndarray, blocks_a: list[list[int]], blocks_b: list[list[int]], reps: int,
+                    seed: int, statistic: Statistic = "iqm") -> dict:
+    """`compare` (with its tail) by the cluster bootstrap: each method's rows (seeds) resampled whole within each
+    of its blocks of task columns (the tasks whose runs start from one snapshot of a seed), the blocks and the
+    two methods independently; numpy's default_rng(seed) draws A's blocks, then B's."""
+    a, b = check_pair(a, b)
+    rng = np.random.default_rng(seed)
+    ia = cluster_indices(a.shape[0], a.shape[1], blocks_a, reps, rng)
+    ib = cluster_indices(b.shape[0], b.shape[1], blocks_b, reps, rng)
+    return summarise(a, b, resample(a, ia), resample(b, ib), statistic, tails=True)
 
 
 def mean_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:

@@ -131,3 +131,162 @@ def test_mean_difference():
     assert math.isnan(verdicts.mean_difference([1.0], [0.0, 1.0])[1])
     assert verdicts.interval([0.1, -0.02, 0.25]) == "+0.100 [-0.020, +0.250]"
     assert verdicts.interval([0.7, 0.5, 0.9], 2, sign=False) == "0.70 [0.50, 0.90]"
+
+
+# ---- the cluster bootstrap (seeds resampled whole) and the verdict's tail probability ----
+
+def loop_cluster_compare(a, b, blocks_a, blocks_b, reps, seed):
+    """A plain-loop cluster bootstrap: the same draws as verdicts.cluster_compare (default_rng(seed), one (reps, runs)
+    draw per block, A's blocks then B's), each replication built cell by cell and scored by scipy's trimmed mean and
+    rliable's probability of improvement: the replications of the IQM difference and of P(A > B)."""
+    from scipy.stats import trim_mean
+    rng = np.random.default_rng(seed)
+    draws_a = [rng.integers(0, len(a), (reps, len(a))) for _ in blocks_a]
+    draws_b = [rng.integers(0, len(b), (reps, len(b))) for _ in blocks_b]
+    diffs, pois = [], []
+    for r in range(reps):
+        ra, rb = np.empty_like(a), np.empty_like(b)
+        for x, rx, blocks, draws in ((a, ra, blocks_a, draws_a), (b, rb, blocks_b, draws_b)):
+            for blk, d in zip(blocks, draws, strict=True):
+                for i in range(len(x)):
+                    for t in blk:
+                        rx[i, t] = x[d[r, i], t]
+        diffs.append(trim_mean(ra.ravel(), 0.25) - trim_mean(rb.ravel(), 0.25))
+        pois.append(metrics.probability_of_improvement(ra, rb))
+    return np.array(diffs), np.array(pois)
+
+
+def test_cluster_bootstrap_is_the_plain_loop():
+    rng = np.random.default_rng(4)
+    for a, b in ((rng.uniform(0, 1, (3, 5)), rng.uniform(0, 1, (4, 5))),
+                 (rng.uniform(0, 0.6, (3, 5)), rng.uniform(0.3, 1, (4, 5)))):
+        blocks_a, blocks_b = [[0, 1, 2], [3], [4]], [[0, 1, 2, 3, 4]]
+        got = verdicts.cluster_compare(a, b, blocks_a, blocks_b, reps=300, seed=9)
+        diffs, pois = loop_cluster_compare(a, b, blocks_a, blocks_b, 300, 9)
+        assert got["difference"][1:] == pytest.approx(np.percentile(diffs, [2.5, 97.5]), abs=1e-12)
+        assert got["improvement"][1:] == pytest.approx(np.percentile(pois, [2.5, 97.5]), abs=1e-12)
+        assert got["difference"][0] == pytest.approx(verdicts.compare(a, b, 10, 0)["difference"][0])
+        side = got["tail"]["side"]
+        assert side == ("ahead" if got["difference"][0] > 0 else "behind")
+        wrong = (diffs <= 0, pois <= 0.5) if side == "ahead" else (diffs >= 0, pois >= 0.5)
+        assert [got["tail"]["difference"][0], got["tail"]["improvement"][0]] == [float(np.mean(w)) for w in wrong]
+
+
+def test_cluster_resamples_are_whole_seeds_with_the_exact_frequencies():
+    """Brute force: on 2 runs x 3 tasks with blocks {0, 1} and {2}, a replication is one of 2^2 x 2^2 = 16 equally
+    likely matrices (each block's two rows drawn with replacement); every replication is one of them (a seed's
+    tasks in a block never come from different seeds) and each comes up 1/16 of the time, to Monte Carlo error."""
+    import itertools
+    x = np.array([[1.0, 2.0, 3.0], [10.0, 20.0, 30.0]])
+    blocks = [[0, 1], [2]]
+    want = {}
+    for p, q in itertools.product(itertools.product(range(2), repeat=2), repeat=2):
+        m = np.empty_like(x)
+        m[:, [0, 1]], m[:, 2] = x[list(p)][:, [0, 1]], x[list(q), 2]
+        want[m.tobytes()] = 0
+    assert len(want) == 16
+    reps = 16_000
+    idx = verdicts.cluster_indices(2, 3, blocks, reps, np.random.default_rng(0))
+    for m in verdicts.resample(x, idx):
+        assert m.tobytes() in want
+        want[m.tobytes()] += 1
+    freq = np.array(list(want.values())) / reps
+    assert np.all(np.abs(freq - 1 / 16) < 4 * math.sqrt(1 / 16 * 15 / 16 / reps))
+    assert np.array_equal(idx[:, :, 0], idx[:, :, 1]) and not np.array_equal(idx[:, :, 0], idx[:, :, 2])
+    with pytest.raises(ValueError, match="not a partition"):
+        verdicts.cluster_indices(2, 3, [[0, 1]], 5, np.random.default_rng(0))
+
+
+def test_cluster_bootstrap_keeps_a_seeds_tasks_together():
+    """A's seed 0 is low on every task (0.4), its seeds 1 and 2 high (0.9), B level at 0.5; 16 tasks. Resampled
+    task by task, a replication mixes seed 0 into few cells of each task and the IQM difference never reaches 0:
+    "ahead". Resampled by seed, a replication with seed 0 twice or three times (7 of 27) has the IQM of A at
+    (20 x 0.4 + 4 x 0.9) / 24 = 0.483 or 0.4, below B: "cannot tell", with 7/27 of the replications at or below 0.
+    With each task a block of its own, the cluster bootstrap is the stratified one again."""
+    tasks, reps = 16, 20_000
+    noise = np.random.default_rng(0).normal(0, 0.001, (2, 3, tasks))
+    a = np.array([0.4, 0.9, 0.9])[:, None] + noise[0]
+    b = 0.5 + noise[1]
+    stratified = verdicts.compare(a, b, reps, 0, tails=True)
+    whole = [list(range(tasks))]
+    cluster = verdicts.cluster_compare(a, b, whole, whole, reps, 0)
+    assert stratified["verdict"] == "ahead" and stratified["tail"]["difference"][0] == 0.0
+    assert cluster["verdict"] == "cannot tell" and cluster["difference"][1] < 0 < stratified["difference"][1]
+    p, se = cluster["tail"]["difference"]
+    assert abs(p - 7 / 27) < 4 * se
+    width = {k: v["difference"][2] - v["difference"][1] for k, v in (("s", stratified), ("c", cluster))}
+    assert width["c"] > 2 * width["s"]
+    single = [[t] for t in range(tasks)]
+    alone = verdicts.cluster_compare(a, b, single, single, reps, 0)
+    assert alone["verdict"] == "ahead"
+    # (other draws; one seed-0 cell more or less among the 48 moves A's IQM by about 0.02 near the 2.5% point)
+    assert alone["difference"][1:] == pytest.approx(stratified["difference"][1:], abs=0.03)
+
+
+def test_monte_carlo_error_is_the_binomial_one():
+    """sqrt(p (1 - p) / n), the error compare reports with its tail, and the spread of the tail over 40 bootstrap
+    seeds matches it (within a factor of 1.5: the standard deviation of 40 draws is off by about 11%)."""
+    assert verdicts.mc_error(0.025, 50_000) == pytest.approx(math.sqrt(0.025 * 0.975 / 50_000))
+    assert verdicts.mc_error(0.0, 100) == 0.0 and verdicts.mc_error(0.5, 4) == pytest.approx(0.25)
+    rng = np.random.default_rng(1)
+    a, b = rng.uniform(0, 1, (3, 4)), rng.uniform(0, 1, (3, 4))
+    reps = 1000
+    ps = []
+    for seed in range(40):
+        t = verdicts.compare(a, b, reps, seed, tails=True)["tail"]
+        p, se = t["difference"]
+        assert se == pytest.approx(verdicts.mc_error(p, reps)) and t["side"] == "ahead"
+        ps.append(p)
+    p = float(np.mean(ps))
+    assert 0.01 < p < 0.5  # a tail with some spread
+    assert verdicts.mc_error(p, reps) / 1.5 < np.std(ps, ddof=1) < 1.5 * verdicts.mc_error(p, reps)
+
+
+def test_borderline_on_the_cutoff():
+    """A verdict is borderline when the 2.5% cutoff lies within two Monte Carlo errors of its deciding tail: 240 of
+    10,000 replications at or below 0 (2.4% ± 0.15%) is; 100 (1.0% ± 0.10%) is not; nor is a difference on the edge
+    whose P(A > B) tail is far above the cutoff (the improvement decides: cannot tell whatever the difference)."""
+    n = 10_000
+
+    def reps_with(k, at=0.0, below=-1.0, above=1.0):
+        x = np.full(n, above)
+        x[:k] = below
+        return x
+
+    poi_clear = reps_with(0, below=0.2, above=0.9)
+    edge = verdicts.tail(reps_with(240), poi_clear, "ahead", 0.1, 0.9)
+    assert edge["side"] == "ahead" and edge["decisive"] == "difference" and edge["borderline"]
+    assert edge["difference"] == [0.024, pytest.approx(math.sqrt(0.024 * 0.976 / n))]
+    assert not verdicts.tail(reps_with(100), poi_clear, "ahead", 0.1, 0.9)["borderline"]
+    assert not verdicts.tail(reps_with(320), poi_clear, "cannot tell", 0.1, 0.9)["borderline"]  # 3.2% ± 0.18%
+    assert verdicts.tail(reps_with(280), poi_clear, "cannot tell", 0.1, 0.9)["borderline"]  # 2.8% ± 0.16%
+    far = verdicts.tail(reps_with(240), reps_with(3000, below=0.3, above=0.9), "cannot tell", 0.1, 0.8)
+    assert far["decisive"] == "improvement" and far["improvement"][0] == 0.3 and not far["borderline"]
+    # behind: the shares at or above the cutoffs
+    behind = verdicts.tail(-reps_with(250), 1 - poi_clear, "behind", -0.1, 0.1)
+    assert behind["side"] == "behind" and behind["difference"][0] == 0.025 and behind["borderline"]
+    # a side with one run: "cannot tell" whatever the tails, so never borderline
+    assert not verdicts.tail(reps_with(250), poi_clear, "cannot tell", 0.1, 0.9, few=True)["borderline"]
+    # ties at the cutoff: 2% below 0.5 and 1% exactly at it; counted on the right side the verdict would be ahead
+    ties = verdicts.tail(reps_with(0), np.r_[np.full(200, 0.3), np.full(100, 0.5), np.full(n - 300, 0.9)],
+                         "cannot tell", 0.1, 0.8)
+    assert ties["improvement"][0] == 0.03 and ties["improvement_at_cutoff"] == 0.01 and ties["on_ties"]
+
+
+def test_tail_agrees_with_the_verdict():
+    """Away from the cutoff (not borderline), a verdict is "ahead" or "behind" exactly when both tail shares on its
+    side are below 2.5%: the tail is the rule's own quantity."""
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(30):
+        a = rng.uniform(0, 1, (3, 4)) + rng.uniform(-0.4, 0.4)
+        b = rng.uniform(0, 1, (3, 4))
+        c = verdicts.compare(a, b, 2000, 0, tails=True)
+        t = c["tail"]
+        if t["borderline"]:
+            continue
+        checked += 1
+        clear = max(t["difference"][0], t["improvement"][0]) < verdicts.CUTOFF
+        assert (c["verdict"] != "cannot tell") == clear and (c["verdict"] in ("cannot tell", t["side"]))
+    assert checked >= 25
+    assert "tail" not in verdicts.compare(np.eye(3), np.ones((2, 3)), 50, 0)  # the maze's comparisons keep their keys
