@@ -13,9 +13,13 @@ its intervals to the last digit, all replications computed at once (`verdicts.ag
 The comparisons (`verdicts.py`): HUSD against every other method and every other method against the
 control `ddpg` (with --labels: each method of the first folder against the same method of the others), each
 as the IQM difference and the probability of improvement with their stratified-bootstrap intervals, the
-verdict of `verdicts.RULE`, the same on the mean of each run's last three evaluations (a robustness check;
-the protocol's score is the final one), and per task the difference of the means with its standard error and
-the verdict rule on that task's final scores alone.
+verdict of `verdicts.RULE` with its tail probability (the share of replications on the wrong side of the rule's
+cutoff, its Monte Carlo error, and "borderline" where the cutoff lies within two errors of it), the same on the
+mean of each run's last three evaluations (a robustness check; the protocol's score is the final one), the same
+by a cluster bootstrap that resamples each method's pretraining seeds with the tasks that share a snapshot kept
+together (`snapshot_blocks`, `verdicts.cluster_compare`; a second robustness check: a seed's runs on a domain's
+tasks are not independent), and per task the difference of the means with its standard error and the verdict
+rule on that task's final scores alone.
 Beside the paper: per task, the order of the methods here and in the paper's Table 4 (normalised by the
 same expert scores).
 
@@ -338,22 +342,62 @@ def comparison_pairs(methods, labels: tuple[str, ...] = ()) -> list[tuple[str, s
     return pairs + [(m, CONTROL) for m in methods if CONTROL in methods and m != CONTROL and m not in focus]
 
 
+def snapshot_blocks(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str]
+                    ) -> dict[str, list[list[int]]]:
+    """{method: its blocks of task columns for the cluster bootstrap}: two tasks are in one block when a kept seed's
+    runs on both start from the same pretraining snapshot (RunResult.pretrained_in); a run that records none (the
+    control, which has no pretraining) counts as its seed's, so the control's seed keeps all its tasks together.
+    Blocks in the order of their first task."""
+    by = {(r.method, r.task, r.seed): r for r in results}
+    out = {}
+
+    def root(parent: list[int], i: int) -> int:
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for m, seeds in kept.items():
+        parent = list(range(len(tasks)))
+        for s in seeds:
+            first: dict = {}
+            for i, t in enumerate(tasks):
+                key = by[(m, t, s)].pretrained_in or ("seed", s)
+                if key in first:
+                    parent[root(parent, i)] = root(parent, first[key])
+                else:
+                    first[key] = i
+        blocks: dict[int, list[int]] = {}
+        for i in range(len(tasks)):
+            blocks.setdefault(root(parent, i), []).append(i)
+        out[m] = sorted(blocks.values())
+    return out
+
+
 def comparisons(finals: dict[str, np.ndarray], lasts: dict[str, np.ndarray], pairs: list[tuple[str, str]],
-                tasks: list[str], reps: int, seed: int) -> list[dict]:
-    """Every pair by the verdict rule on the final scores and on the mean of the last evaluations, and per task
-    the difference of the final means with its standard error and the verdict rule on that task's final scores
-    alone (`by_rule`: the difference of the means, P(A > B), their intervals over runs, the verdict). Each pair
-    is seeded on its own, so its intervals do not change when other methods join the report."""
+                tasks: list[str], reps: int, seed: int, blocks: dict[str, list[list[int]]] | None = None
+                ) -> list[dict]:
+    """Every pair by the verdict rule on the final scores and on the mean of the last evaluations, each with its
+    tail probability (`verdicts.tail`); on the final scores by the cluster bootstrap over each method's `blocks`
+    (snapshot_blocks; default: one block of every task, a seed's runs all kept together), flagged where its verdict
+    differs; and per task the difference of the final means with its standard error and the verdict rule on that
+    task's final scores alone (`by_rule`: the difference of the means, P(A > B), their intervals over runs, the
+    verdict, its tail). Each pair is seeded on its own, so its intervals do not change when other methods join the
+    report."""
     out = []
     for a, b in pairs:
-        final = verdicts.compare(finals[a], finals[b], reps, seed)
-        last = verdicts.compare(lasts[a], lasts[b], reps, seed)
+        final = verdicts.compare(finals[a], finals[b], reps, seed, tails=True)
+        last = verdicts.compare(lasts[a], lasts[b], reps, seed, tails=True)
+        every = [list(range(len(tasks)))]
+        cluster = verdicts.cluster_compare(finals[a], finals[b], (blocks or {}).get(a, every),
+                                           (blocks or {}).get(b, every), reps, seed)
         per_task = {t: {**dict(zip(("difference", "se"), mean_difference(finals[a][:, i], finals[b][:, i]),
                                    strict=True)),
-                        "by_rule": verdicts.compare(finals[a][:, [i]], finals[b][:, [i]], reps, seed, "mean")}
+                        "by_rule": verdicts.compare(finals[a][:, [i]], finals[b][:, [i]], reps, seed, "mean",
+                                                    tails=True)}
                     for i, t in enumerate(tasks)}
         out.append({"name": f"{display(a)} vs {display(b)}", "a": a, "b": b, "final": final, "last_mean": last,
-                    "verdicts_differ": final["verdict"] != last["verdict"], "per_task": per_task})
+                    "verdicts_differ": final["verdict"] != last["verdict"], "cluster": cluster,
+                    "cluster_differs": final["verdict"] != cluster["verdict"], "per_task": per_task})
     return out
 
 
@@ -461,8 +505,11 @@ def aggregates_section(aggs: dict, kept: dict[str, list[int]]) -> list[str]:
 
 
 COMPARISON_COLUMNS = ("comparison", "IQM difference [95% CI]", "P(A > B) [95% CI]", "verdict",
+                      "tail ± MC error", "borderline",
                       *(f"last {LAST_EVALUATIONS}: {c}" for c in ("IQM difference [95% CI]", "P(A > B) [95% CI]",
-                                                                  "verdict")))
+                                                                  "verdict")),
+                      *(f"seeds resampled: {c}" for c in ("IQM difference [95% CI]", "P(A > B) [95% CI]", "verdict")))
+"""report.md's comparison table; "seeds resampled": the cluster bootstrap (`comparisons`)"""
 
 
 def mean_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float | None]:
@@ -478,16 +525,30 @@ def difference_cell(d: float, se: float | None) -> str:
     return f"{d:+.3f} ± {se:.3f}" if se is not None else f"{d:+.3f} (a side with one seed: no SE)"
 
 
+def tail_cells(v: dict) -> list[str]:
+    """The tail cells of a verdict (a comparison of `verdicts.compare` with tails): the deciding share of the
+    replications on the wrong side ± its Monte Carlo error, naming the statistic and the side, e.g.
+    `2.17% ± 0.07% (difference ≤ 0)`; and "borderline" or "no"."""
+    t = v["tail"]
+    p, se = t[t["decisive"]]
+    op = "≤" if t["side"] == "ahead" else "≥"
+    what = f"difference {op} 0" if t["decisive"] == "difference" else f"P(A > B) {op} 0.5"
+    return [f"{p:.2%} ± {se:.2%} ({what})", "borderline" if t["borderline"] else "no"]
+
+
 def comparison_cells(c: dict) -> dict[str, str]:
     """One comparison of comparisons.json as the cells of report.md's table, by column (the docs quote them)."""
     values = [c["name"]]
-    for k in ("final", "last_mean"):
+    for k, flag in (("final", None), ("last_mean", "verdicts_differ"), ("cluster", "cluster_differs")):
         values += [verdicts.interval(c[k]["difference"]), verdicts.interval(c[k]["improvement"], 2, sign=False),
-                   c[k]["verdict"] + (" (differs)" if k == "last_mean" and c["verdicts_differ"] else "")]
+                   c[k]["verdict"] + (" (differs)" if flag and c[flag] else "")]
+        if k == "final":
+            values += tail_cells(c[k])
     return dict(zip(COMPARISON_COLUMNS, values, strict=True))
 
 
-PER_TASK_COLUMNS = ("comparison", "difference of the means [95% CI]", "P(A > B) [95% CI]", "verdict")
+PER_TASK_COLUMNS = ("comparison", "difference of the means [95% CI]", "P(A > B) [95% CI]", "verdict",
+                    "tail ± MC error", "borderline")
 
 
 def per_task_cells(c: dict) -> dict[str, dict[str, str]]:
@@ -498,18 +559,80 @@ def per_task_cells(c: dict) -> dict[str, dict[str, str]]:
         r = v["by_rule"]
         out[f"{c['name']} on {t}"] = dict(zip(PER_TASK_COLUMNS, (
             f"{c['name']} on {t}", verdicts.interval(r["difference"]), verdicts.interval(r["improvement"], 2, False),
-            r["verdict"]), strict=True))
+            r["verdict"], *tail_cells(r)), strict=True))
     return out
 
 
-def comparisons_section(comps: list[dict], tasks: list[str]) -> list[str]:
+def distinct_resamples(n: int) -> int:
+    """The number of distinct resamples (multisets) of n seeds drawn with replacement: C(2n - 1, n)."""
+    return math.comb(2 * n - 1, n)
+
+
+WIDE_SEEDS = 5
+"""with at most this many seeds on a side, the report says how coarse the cluster bootstrap's intervals are and in
+how many comparisons they are the wider"""
+
+
+def cluster_text(comps: list[dict], tasks: list[str], kept: dict[str, list[int]],
+                 blocks: dict[str, list[list[int]]]) -> str:
+    """report.md's paragraph on the 'seeds resampled' columns."""
+    methods = by_name({m for c in comps for m in (c["a"], c["b"])})
+    split = [f"{display(m)}: " + " | ".join(", ".join(tasks[i] for i in blk) for blk in blocks[m])
+             for m in methods if len(blocks[m]) > 1]
+    differ = [c["name"] for c in comps if c["cluster_differs"]]
+    fewest = min(len(kept[m]) for m in methods)
+    text = ("The 'seeds resampled' columns apply the rule to a cluster bootstrap of the final scores: the "
+            "stratified bootstrap resamples each task's runs on their own, but a pretrained method's runs of one "
+            "seed on a domain's tasks all start from the same snapshot, so here each method's seeds are resampled "
+            "whole, a seed's runs on the tasks that share its snapshot kept together (the control, which has no "
+            "snapshot: a seed's runs on every task), each method and each such group of tasks drawn independently. "
+            + (f"Groups of tasks that start from different snapshots of a seed: {'; '.join(split)}. " if split else "")
+            + f"Verdicts that differ from the main ones: {'; '.join(differ) if differ else 'none'}.")
+    if fewest <= WIDE_SEEDS:
+        wider = sum(width(c["cluster"]) > width(c["final"]) for c in comps)
+        text += (f" With {fewest} seeds on a side there are only {distinct_resamples(fewest)} distinct resamples of a "
+                 f"method's seeds in each group, and the spread between seeds is judged from {fewest} values: these "
+                 "intervals are coarse and themselves uncertain. They are wide where a seed is high (or low) on "
+                 "every task of a group, and narrower than the stratified ones where a seed's scores on its tasks "
+                 "vary against each other; here the cluster interval of the IQM difference is the wider in "
+                 f"{wider} of {len(comps)} comparisons. A verdict that differs says that the grouping of the runs "
+                 "matters; with so few seeds it is no stronger evidence than the main one, whichever way it goes.")
+    return text
+
+
+def width(v: dict) -> float:
+    """The width of a comparison's interval of the difference."""
+    return v["difference"][2] - v["difference"][1]
+
+
+def tail_text(comps: list[dict], reps: int) -> str:
+    """report.md's paragraph on the tail columns of the main verdicts (and the per-task ones)."""
+    verdicts_of = [(c["name"], c["final"]) for c in comps] + [
+        (f"{c['name']} on {t}", v["by_rule"]) for c in comps for t, v in c["per_task"].items()]
+    edge = [n for n, v in verdicts_of if v["tail"]["borderline"]]
+    ties = [n for n, v in verdicts_of if v["tail"]["on_ties"]]
+    return (f"Tail: the share of the {reps:,} bootstrap replications on the wrong side of the rule's cutoff, for the "
+            "statistic that decides the verdict (for 'ahead', the larger of the shares with the difference ≤ 0 and "
+            "with P(A > B) ≤ 0.5; for 'behind', ≥; for 'cannot tell', those on the side of the point difference), "
+            f"with its Monte Carlo error sqrt(p (1 - p) / {reps:,}); an interval clears the cutoff when the share is "
+            f"below {verdicts.CUTOFF:.1%}. Borderline: {verdicts.CUTOFF:.1%} lies within "
+            f"{verdicts.BORDERLINE_ERRORS:g} Monte Carlo errors of the share, so another bootstrap seed may give the "
+            f"other word. Borderline verdicts: {'; '.join(edge) if edge else 'none'}. Replications exactly at the "
+            "cutoff (P(A > B) tied at 0.5, frequent with few seeds) count on the wrong side, since the rule asks for "
+            "an interval above it; verdicts that would be 'ahead' or 'behind' with them counted on the right side: "
+            f"{'; '.join(ties) if ties else 'none'} (comparisons.json: `tail`, with the shares at the cutoff).")
+
+
+def comparisons_section(comps: list[dict], tasks: list[str], kept: dict[str, list[int]],
+                        blocks: dict[str, list[list[int]]], reps: int) -> list[str]:
     if not comps:
         return []
     differ = [c["name"] for c in comps if c["verdicts_differ"]]
     lines = ["## Comparisons", "", f"Verdict rule: {verdicts.RULE} A vs B: the difference is A - B. The protocol's "
              f"score is each run's final evaluation; the 'last {LAST_EVALUATIONS}' columns score each run by the mean "
              f"of its last {LAST_EVALUATIONS} evaluations instead (a robustness check). Verdicts that differ between "
-             f"the two: {'; '.join(differ) if differ else 'none'}.", "",
+             f"the two: {'; '.join(differ) if differ else 'none'}.", "", cluster_text(comps, tasks, kept, blocks),
+             "", tail_text(comps, reps), "",
              "| " + " | ".join(COMPARISON_COLUMNS) + " |", "|" + "---|" * len(COMPARISON_COLUMNS)]
     lines += ["| " + " | ".join(comparison_cells(c).values()) + " |" for c in comps]
     lines += ["", "### Per task: difference of the final means ± its standard error", "",
@@ -991,7 +1114,8 @@ def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: 
     matrices, kept, tasks, notes = build_matrices(results, a.expert_table, a.allow_missing)
     aggs = aggregates(matrices, a.reps, a.seed)
     lasts = score_matrices(results, kept, tasks, a.expert_table, last_mean_score)
-    comps = comparisons(matrices, lasts, comparison_pairs(kept, a.labels), tasks, a.reps, a.seed)
+    blocks = snapshot_blocks(results, kept, tasks)
+    comps = comparisons(matrices, lasts, comparison_pairs(kept, a.labels), tasks, a.reps, a.seed, blocks)
     paper = paper_order(matrices, tasks, a.expert_table)
     curves = learning_curves(results, kept, tasks, a.expert_table)
     random = {t: random[t] for t in tasks if t in random}
@@ -1004,6 +1128,7 @@ def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: 
         "tasks": tasks, "display_names": {m: display(m) for m in by_name(kept)},
         **({"husd_lambdas": {m: HUSD_LAMBDAS[m] for m in by_name(kept) if m in HUSD_LAMBDAS}}
            if any(m in HUSD_LAMBDAS for m in kept) else {}),
+        "clusters": {m: [[tasks[i] for i in blk] for blk in blocks[m]] for m in by_name(kept)},
         "comparisons": comps, "paper": paper, **({"mmd_share": mmd[0]} if mmd and mmd[0]["runs"] else {}),
         **({"random_policy": random} if random else {})},
         indent=2) + "\n")
@@ -1022,7 +1147,8 @@ def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: 
         lines += ["## Per domain", "", "Each domain's own report (its aggregates, comparisons and verdicts over its "
                   "tasks, the paper beside it, per task, curves): " + ", ".join(f"[{d}]({d}/report.md)"
                                                                                 for d in domains) + ".", ""]
-    lines += [*aggregates_section(aggs, kept), *comparisons_section(comps, tasks), *paper_section(paper),
+    lines += [*aggregates_section(aggs, kept), *comparisons_section(comps, tasks, kept, blocks, a.reps),
+              *paper_section(paper),
               *(mmd_section(*mmd, up="" if scope in ("", "all") else "../") if mmd else []),
               "## Per task (final return, mean ± standard error over seeds)", "",
               *per_task_table(results, kept, tasks, random), ""]

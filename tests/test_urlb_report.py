@@ -12,13 +12,14 @@ import urlb_report
 
 
 def finetune_run(root: Path, method: str, task: str, seed: int, ret: float, frames=1000, last=None, header=None,
-                 earlier=(1.0,)):
+                 earlier=(1.0,), snapshot=None):
     """A finished finetuning run whose evaluations return `earlier` (at evenly spaced frames), then `ret` at
-    frame `last` (default: the budget, `frames`)."""
+    frame `last` (default: the budget, `frames`); `snapshot` its config's snapshot_path."""
     d = root / task / method / f"seed{seed}"
     d.mkdir(parents=True)
     (d / "config.json").write_text(json.dumps({"exp_name": method, "env_id": task, "seed": seed, "mode": "finetune",
-                                               "num_train_frames": frames}))
+                                               "num_train_frames": frames,
+                                               **({"snapshot_path": snapshot} if snapshot else {})}))
     header = header or "frame,episode_reward,normalized_score"
     rows = [f"{frames * (i + 1) // (len(earlier) + 1)},{v},0.0" for i, v in enumerate(earlier)]
     (d / "eval.csv").write_text("\n".join([header, *rows, f"{last or frames},{ret},0.0"]) + "\n")
@@ -220,6 +221,69 @@ def test_urlb_comparisons_verdicts_and_the_robustness_check(tmp_path):
     assert "Verdicts that differ between the two: CIC vs DDPG, no pretraining." in report
 
 
+def test_urlb_cluster_bootstrap_column_and_the_tails(tmp_path):
+    """HUSD's seed 0 is low on every walker task (0.4 of the expert score), its seeds 1-4 high (0.9); the control is
+    level at 0.5. Task by task, a resample rarely draws seed 0 into enough cells to matter: "ahead". Seed by seed,
+    3 or more copies of seed 0 (6% of the resamples) bring P(A > B) to 0.5 or below: "cannot tell", flagged as
+    differing. walker_walk starts from another pretraining of each seed than the other three tasks: its own block;
+    the control (no snapshot) keeps a seed's four tasks together."""
+    root = tmp_path / "runs"
+    tasks = ("walker_stand", "walker_walk", "walker_run", "walker_flip")
+    for i, t in enumerate(tasks):
+        e = urlb_env.expert_score(t, "husd")
+        for s in range(5):
+            where = "runs/walk" if t == "walker_walk" else "runs/first"
+            finetune_run(root, "husd_ddpg", t, s, (0.4 if s == 0 else 0.9 + 0.001 * s) * e,
+                         snapshot=f"{where}/pretrain/walker/husd_ddpg/seed{s}/snapshot_250000.pt")
+            finetune_run(root, "ddpg", t, s, (0.5 + 0.002 * s + 0.0003 * i) * e)
+    urlb_report.main(urlb_report.Args(runs=str(root), out=str(tmp_path / "out"), reps=4000))
+    saved = json.loads((tmp_path / "out" / "comparisons.json").read_text())
+    assert saved["clusters"] == {"husd_ddpg": [["walker_stand", "walker_run", "walker_flip"], ["walker_walk"]],
+                                 "ddpg": [list(tasks)]}
+    (c,) = saved["comparisons"]
+    assert c["final"]["verdict"] == "ahead" and c["cluster"]["verdict"] == "cannot tell" and c["cluster_differs"]
+    assert c["cluster"]["difference"][0] == c["final"]["difference"][0]  # the same point, wider intervals
+    assert c["cluster"]["improvement"][1] < c["final"]["improvement"][1]
+    # the tails: P(A > B) decides the cluster's verdict (its share at or below 0.5: 3 or more copies of seed 0 in
+    # the block of three tasks, or more in walker_walk's); the main verdict is clear of the cutoff
+    t = c["final"]["tail"]
+    assert t["side"] == "ahead" and max(t["difference"][0], t["improvement"][0]) < 0.025 and not t["borderline"]
+    for k in ("difference", "improvement"):
+        assert t[k][1] == pytest.approx(np.sqrt(t[k][0] * (1 - t[k][0]) / 4000))
+    assert c["cluster"]["tail"]["decisive"] == "improvement" and c["cluster"]["tail"]["improvement"][0] > 0.025
+    report = (tmp_path / "out" / "report.md").read_text()
+    cells = urlb_report.comparison_cells(c)
+    assert cells["seeds resampled: verdict"] == "cannot tell (differs)" and cells["borderline"] == "no"
+    k = t["decisive"]
+    what = "P(A > B) ≤ 0.5" if k == "improvement" else "difference ≤ 0"
+    assert cells["tail ± MC error"] == f"{t[k][0]:.2%} ± {t[k][1]:.2%} ({what})"
+    assert "| " + " | ".join(cells.values()) + " |" in report
+    assert "HUSD: walker_stand, walker_run, walker_flip | walker_walk" in report
+    assert "Verdicts that differ from the main ones: HUSD vs DDPG, no pretraining." in report
+    assert "With 5 seeds on a side there are only 126 distinct resamples" in report
+    wider = c["cluster"]["difference"][2] - c["cluster"]["difference"][1] > c["final"]["difference"][2] - c[
+        "final"]["difference"][1]
+    assert f"the cluster interval of the IQM difference is the wider in {int(wider)} of 1 comparisons" in report
+    assert "Borderline verdicts: none." in report
+
+
+def test_urlb_snapshot_blocks():
+    """Tasks share a block when one seed's runs on them start from one snapshot, even if another seed's do not."""
+    def r(m, t, s, snap):
+        return urlb_report.RunResult(m, t, s, 10, 0.0, Path("."), {}, None, snap)
+    tasks = ["walker_stand", "walker_walk", "walker_run"]
+    results = [r("cic_ddpg", "walker_stand", 0, "p/0"), r("cic_ddpg", "walker_walk", 0, "q/0"),
+               r("cic_ddpg", "walker_run", 0, "q/0"), r("cic_ddpg", "walker_stand", 1, "p/1"),
+               r("cic_ddpg", "walker_walk", 1, "q/1"), r("cic_ddpg", "walker_run", 1, "p/1"),
+               *(r("ddpg", t, s, None) for t in tasks for s in (0, 1)),
+               *(r("apt_ddpg", t, 0, f"{t}/0") for t in tasks)]
+    got = urlb_report.snapshot_blocks(results, {"cic_ddpg": [0, 1], "ddpg": [0, 1], "apt_ddpg": [0]}, tasks)
+    assert got == {"cic_ddpg": [[0, 1, 2]], "ddpg": [[0, 1, 2]], "apt_ddpg": [[0], [1], [2]]}
+    only_first = urlb_report.snapshot_blocks(results, {"cic_ddpg": [0]}, tasks)
+    assert only_first == {"cic_ddpg": [[0], [1, 2]]}
+    assert urlb_report.distinct_resamples(3) == 10 and urlb_report.distinct_resamples(1) == 1
+
+
 def test_urlb_comparison_pairs():
     methods = ["ddpg", "moss_ddpg", "husd_ddpg", "cic_ddpg"]
     assert urlb_report.comparison_pairs(methods) == [("husd_ddpg", "cic_ddpg"), ("husd_ddpg", "moss_ddpg"),
@@ -277,10 +341,12 @@ def test_committed_study_verdicts_do_not_hang_on_the_bootstrap_seed(report):
     assert tasks == saved["tasks"]
     lasts = urlb_report.score_matrices(results, kept, tasks, saved["expert_table"], urlb_report.last_mean_score)
     pairs = urlb_report.comparison_pairs(kept)
+    blocks = urlb_report.snapshot_blocks(results, kept, tasks)
+    assert saved["clusters"] == {m: [[tasks[i] for i in b] for b in blocks[m]] for m in urlb_report.by_name(kept)}
     assert [(c["a"], c["b"]) for c in saved["comparisons"]] == pairs
     want = [(c["final"]["verdict"], c["last_mean"]["verdict"]) for c in saved["comparisons"]]
     for seed in range(5):
-        comps = urlb_report.comparisons(finals, lasts, pairs, tasks, saved["reps"], seed)
+        comps = urlb_report.comparisons(finals, lasts, pairs, tasks, saved["reps"], seed, blocks)
         assert [(c["final"]["verdict"], c["last_mean"]["verdict"]) for c in comps] == want, f"bootstrap seed {seed}"
         if seed == saved["seed"]:
             assert json.loads(json.dumps(comps)) == saved["comparisons"]
