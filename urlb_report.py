@@ -589,14 +589,16 @@ def cluster_text(comps: list[dict], tasks: list[str], kept: dict[str, list[int]]
             + (f"Groups of tasks that start from different snapshots of a seed: {'; '.join(split)}. " if split else "")
             + f"Verdicts that differ from the main ones: {'; '.join(differ) if differ else 'none'}.")
     if fewest <= WIDE_SEEDS:
-        wider = sum(width(c["cluster"]) > width(c["final"]) for c in comps)
+        wider = sum(width(c["cluster"]) > width(c["final"]) + 1e-9 for c in comps)
+        narrower = sum(width(c["cluster"]) < width(c["final"]) - 1e-9 for c in comps)
         text += (f" With {fewest} seeds on a side there are only {distinct_resamples(fewest)} distinct resamples of a "
                  f"method's seeds in each group, and the spread between seeds is judged from {fewest} values: these "
                  "intervals are coarse and themselves uncertain. They are wide where a seed is high (or low) on "
                  "every task of a group, and narrower than the stratified ones where a seed's scores on its tasks "
-                 "vary against each other; here the cluster interval of the IQM difference is the wider in "
-                 f"{wider} of {len(comps)} comparisons. A verdict that differs says that the grouping of the runs "
-                 "matters; with so few seeds it is no stronger evidence than the main one, whichever way it goes.")
+                 "vary against each other; here the cluster interval of the IQM difference is wider than the "
+                 f"stratified one in {wider} of {len(comps)} comparisons and narrower in {narrower}. A verdict that "
+                 "differs says that the grouping of the runs matters; with so few seeds it is no stronger evidence "
+                 "than the main one, whichever way it goes.")
     return text
 
 

@@ -263,7 +263,8 @@ def test_urlb_cluster_bootstrap_column_and_the_tails(tmp_path):
     assert "With 5 seeds on a side there are only 126 distinct resamples" in report
     wider = c["cluster"]["difference"][2] - c["cluster"]["difference"][1] > c["final"]["difference"][2] - c[
         "final"]["difference"][1]
-    assert f"the cluster interval of the IQM difference is the wider in {int(wider)} of 1 comparisons" in report
+    assert (f"the cluster interval of the IQM difference is wider than the stratified one in {int(wider)} of 1 "
+            f"comparisons and narrower in {1 - int(wider)}") in report
     assert "Borderline verdicts: none." in report
 
 
