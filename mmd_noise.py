@@ -51,7 +51,7 @@ import urlb_skills
 
 @dataclass
 class Args:
-    snapshots: list[str]
+    snapshots: list[str] = field(default_factory=list)
     """pretraining snapshots (snapshot_<frames>.pt, URLB or maze) of a script with CIC's networks (HUSD, CIC)"""
     out: str = "results/mmd_noise"
     """folder of noise.json and noise.md"""
@@ -68,6 +68,8 @@ class Args:
     """seed of the rollouts, the batches and the permutations"""
     pair_buffers: list[int] = field(default_factory=lambda: [50_000, 250_000, 1_000_000, 2_000_000])
     """buffer sizes (rows) at which the expected same-segment pairs per batch are tabulated"""
+    render: bool = False
+    """measure nothing: rewrite OUT/noise.md and the summary from OUT/noise.json (its snapshots and settings)"""
 
 
 MMD_DEFAULTS = husd_ddpg.Args()
@@ -289,11 +291,43 @@ def analyse(path: Path, a: Args) -> dict:
     return res
 
 
+SUMMARY_KEYS = ("std", "null_std", "reliability_zprime", "reliability_batchmates", "zprime_share", "perm_z",
+                "perm_reject_005", "reward_with_partner", "reward_without_partner", "ratio_at_run_lambda")
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    """Per row of the study (exp_name, domain, lambda, frame) and estimator: the mean over its seeds."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["exp_name"], r["domain"], r["lambda"], r["frame"]), []).append(r)
+    out = []
+    for (name, domain, lam, frame), rs in groups.items():
+        for est in ("incomplete", "hsic"):
+            e = [r["estimators"][est] for r in rs]
+            out.append({"exp_name": name, "domain": domain, "lambda": lam, "frame": frame, "estimator": est,
+                        "seeds": sorted(r["seed"] for r in rs),
+                        **{k: float(np.mean([x[k] for x in e])) for k in SUMMARY_KEYS if k in e[0]}})
+    return out
+
+
+def summary_table(summary: list[dict]) -> list[str]:
+    lines = ["| run | domain | lambda | frames | seeds | estimator | std of r_mmd | null std | "
+             "reliability (z' draws) | reliability (batch-mates) | z' share of variance | batch statistic z | "
+             "reward with / without a same-segment partner |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for g in summary:
+        share = f"{g['zprime_share']:.2f}" if "zprime_share" in g else "0"
+        lines.append(f"| {g['exp_name']} | {g['domain']} | {g['lambda']:g} | {g['frame']:,} | "
+                     f"{', '.join(map(str, g['seeds']))} | {g['estimator']} | {g['std']:.3g} | {g['null_std']:.3g} | "
+                     f"{g['reliability_zprime']:.2f} | {g['reliability_batchmates']:.2f} | {share} | "
+                     f"{g['perm_z']:.1f} | {g['reward_with_partner']:.2g} / {g['reward_without_partner']:.2g} |")
+    return lines
+
+
 def command(a: Args) -> str:
     """The command line that gives these outputs: the snapshots and every option away from its default."""
-    default = Args(snapshots=[])
+    default = Args()
     opts = [f"--{f.name.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
-            for f in dataclasses.fields(Args) if f.name != "snapshots"
+            for f in dataclasses.fields(Args) if f.name not in ("snapshots", "render")
             and (v := getattr(a, f.name)) != getattr(default, f.name)]
     return " ".join(["python mmd_noise.py", *opts, "--snapshots", *a.snapshots])
 
@@ -304,6 +338,7 @@ def markdown(rows: list[dict], a: Args) -> str:
              f"{a.batches} replay batches per snapshot from {a.pool_episodes} exploring rollouts, rows uniform over a "
              "buffer of the snapshot's frame count; permutation nulls on half of them with "
              f"{a.permutations} skill permutations each.", "",
+             "Mean over each row's seeds:", "", *summary_table(summarise(rows)), "", "Per snapshot:", "",
              "| run | domain | lambda | estimator | std of r_mmd | null std | reliability (z' draws) | "
              "reliability (batch-mates) | z' share of variance | batch statistic z vs permutation null | "
              "reject at 0.05 | reward with / without a same-segment partner | lambda std(r_mmd) / std(r_entropy) |",
@@ -332,17 +367,27 @@ def markdown(rows: list[dict], a: Args) -> str:
 
 
 def main(a: Args) -> list[dict]:
+    if not a.snapshots and not a.render:
+        raise ValueError("--snapshots: give at least one pretraining snapshot (or --render to rewrite noise.md)")
     if a.batches < 2 or a.permutations < 2 or a.pool_episodes < 2:
         raise ValueError("--batches, --permutations and --pool-episodes must be >= 2")
-    torch.set_num_threads(1)
     out = Path(a.out)
+    if a.render:
+        data = json.loads((out / "noise.json").read_text())
+        a = Args(**{**data["settings"], "snapshots": [r["snapshot"] for r in data["runs"]], "out": a.out})
+        rows = data["runs"]
+        (out / "noise.json").write_text(json.dumps({**data, "summary": summarise(rows)}, indent=1) + "\n")
+        (out / "noise.md").write_text(markdown(rows, a))
+        return rows
+    torch.set_num_threads(1)
     rows = []
     for s in a.snapshots:
         print(f"{s} ...", file=sys.stderr, flush=True)
         rows.append(analyse(Path(s), a))
     out.mkdir(parents=True, exist_ok=True)
-    settings = {k: v for k, v in vars(a).items() if k != "snapshots"}
-    (out / "noise.json").write_text(json.dumps({"settings": settings, "runs": rows}, indent=1) + "\n")
+    settings = {k: v for k, v in vars(a).items() if k not in ("snapshots", "render")}
+    (out / "noise.json").write_text(json.dumps({"settings": settings, "runs": rows, "summary": summarise(rows)},
+                                               indent=1) + "\n")
     (out / "noise.md").write_text(markdown(rows, a))
     return rows
 

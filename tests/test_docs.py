@@ -407,3 +407,16 @@ def test_urlb_reduced_paper_order_table_is_the_reports():
     got = table_rows((ROOT / "docs" / "urlb.md").read_text().splitlines(),
                      "| task | here | the paper's Table 4 | pairs in the same order |")[1:]
     assert got == want
+
+
+def test_the_noise_table_is_the_tools_summary():
+    """docs/urlb.md's table under `<!-- noise: FILE -->` is, line for line, mmd_noise's summary of FILE."""
+    import mmd_noise
+
+    lines = (ROOT / "docs" / "urlb.md").read_text().splitlines()
+    marks = [i for i, line in enumerate(lines) if line.startswith("<!-- noise: ")]
+    assert len(marks) == 1, "docs/urlb.md needs exactly one noise table marker"
+    target = lines[marks[0]].removeprefix("<!-- noise: ").removesuffix(" -->")
+    want = mmd_noise.summary_table(json.loads((ROOT / target).read_text())["summary"])
+    got = lines[marks[0] + 2: marks[0] + 2 + len(want) + 1]
+    assert got[:len(want)] == want and got[len(want)] == "", f"the table under {target} is not its summary"
