@@ -299,6 +299,31 @@ def choose_lambdas(shares: list[Share]) -> dict[str, dict[str, dict]]:
     return out
 
 
+def share_table(payload: dict) -> list[str]:
+    """The runs of an mmd_share.json as a Markdown table: domain, estimator, skill side, lambda, seed, the two
+    spreads and their ratio (what docs/urlb.md shows; tests/test_docs.py ties the two)."""
+    lines = ["| domain | estimator | skill side | lambda | seed | frames | std of r_entropy | std of lambda r_mmd "
+             "| ratio |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in payload["runs"]:
+        lines.append(f"| {r['env_id'].split('_', 1)[0]} | {r['mmd_estimator']} | {r['mmd_skill_space']} | "
+                     f"{r['mmd_lambda']:g} | {r['seed']} | {r['frames']:,} | {r['r_entropy_std']:.3g} | "
+                     f"{r['lambda_r_mmd_std']:.3g} | {r['ratio']:.3g} |")
+    return lines
+
+
+def choice_table(payload: dict) -> list[str]:
+    """The rule's choices of an mmd_share.json as a Markdown table, per domain and estimator."""
+    lines = ["| domain | estimator | ratio at each candidate lambda (raw skill side, mean over seeds) | chosen |",
+             "|---|---|---|---|"]
+    for d, per in payload["choices"].items():
+        for est, c in per.items():
+            none = ("none yet: lambda " + ", ".join(c["not_run"]) + " not piloted") if "not_run" in c \
+                else "none qualifies"
+            lines.append(f"| {d} | {est} | " + ", ".join(f"lambda {k}: {v:.3g}" for k, v in c["ratios"].items())
+                         + " | " + (f"{c['mmd_lambda']:g}" if c["mmd_lambda"] is not None else none) + " |")
+    return lines
+
+
 def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = True, command: str = "python urlb_mmd.py"
            ) -> None:
     """mmd_share.json, .md and .png of these runs into `out`; `pilot`: the runs are the lambda pilot, and the
@@ -330,15 +355,7 @@ def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = Tru
                      f"| {e['charts/r_mmd']:.3g} | {e['charts/r_entropy_std']:.3g} | "
                      f"{e['charts/lambda_r_mmd_std']:.3g} | {e['ratio']:.3g} |")
     if pilot:
-        lines += ["", f"Rule for HUSD's URLB setting: {RULE}.", "",
-                  "| domain | estimator | ratio at each candidate lambda (raw skill side, mean over seeds) | chosen |",
-                  "|---|---|---|---|"]
-        for d, per in choices.items():
-            for est, c in per.items():
-                none = ("none yet: lambda " + ", ".join(c["not_run"]) + " not piloted") if "not_run" in c \
-                    else "none qualifies"
-                lines.append(f"| {d} | {est} | " + (", ".join(f"lambda {k}: {v:.3g}" for k, v in c["ratios"].items()))
-                             + " | " + (f"{c['mmd_lambda']:g}" if c["mmd_lambda"] is not None else none) + " |")
+        lines += ["", f"Rule for HUSD's URLB setting: {RULE}.", "", *choice_table(payload)]
     kern = skill_kernel_rows()
     lines += ["", "## What the skill kernel can tell apart", "",
               "The skill side of the MMD, `k(z, z') = exp(-|z - z'|^2 / (2 sigma^2))` at HUSD's bandwidths. URLB: two "

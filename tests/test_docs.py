@@ -409,14 +409,24 @@ def test_urlb_reduced_paper_order_table_is_the_reports():
     assert got == want
 
 
-def test_the_noise_table_is_the_tools_summary():
-    """docs/urlb.md's table under `<!-- noise: FILE -->` is, line for line, mmd_noise's summary of FILE."""
+def generated_tables():
+    """marker kind -> (page, the function that renders the table from the marker's JSON file)."""
     import mmd_noise
+    import urlb_mmd
 
-    lines = (ROOT / "docs" / "urlb.md").read_text().splitlines()
-    marks = [i for i, line in enumerate(lines) if line.startswith("<!-- noise: ")]
-    assert len(marks) == 1, "docs/urlb.md needs exactly one noise table marker"
-    target = lines[marks[0]].removeprefix("<!-- noise: ").removesuffix(" -->")
-    want = mmd_noise.summary_table(json.loads((ROOT / target).read_text())["summary"])
+    return {"noise": ("docs/urlb.md", lambda d: mmd_noise.summary_table(d["summary"])),
+            "shares": ("docs/urlb.md", urlb_mmd.share_table), "choices": ("docs/urlb.md", urlb_mmd.choice_table)}
+
+
+@pytest.mark.parametrize("kind", ["noise", "shares", "choices"])
+def test_generated_tables_in_the_docs_are_their_files_rendered(kind):
+    """The table under `<!-- KIND: FILE -->` is, line for line, what the tool renders from FILE: the noise
+    summary (mmd_noise), the pilot's shares and the rule's choices (urlb_mmd)."""
+    page, render = generated_tables()[kind]
+    lines = (ROOT / page).read_text().splitlines()
+    marks = [i for i, line in enumerate(lines) if line.startswith(f"<!-- {kind}: ")]
+    assert len(marks) == 1, f"{page} needs exactly one {kind} table marker"
+    target = lines[marks[0]].removeprefix(f"<!-- {kind}: ").removesuffix(" -->")
+    want = render(json.loads((ROOT / target).read_text()))
     got = lines[marks[0] + 2: marks[0] + 2 + len(want) + 1]
-    assert got[:len(want)] == want and got[len(want)] == "", f"the table under {target} is not its summary"
+    assert got[:len(want)] == want and got[len(want)] == "", f"{page}: the table under {target} is not its file's"
