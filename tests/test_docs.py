@@ -409,24 +409,14 @@ def test_urlb_reduced_paper_order_table_is_the_reports():
     assert got == want
 
 
-def generated_tables():
-    """marker kind -> (page, the function that renders the table from the marker's JSON file)."""
-    import mmd_noise
-    import urlb_mmd
+@pytest.mark.parametrize("page", ["docs/urlb.md"])
+def test_generated_tables_in_the_docs_are_their_files_rendered(page):
+    """Every table under a `<!-- KIND: FILE -->` marker is, line for line, what its tool renders from FILE (the
+    noise summary, the pilot's shares, the rule's choices), and the page has each kind once."""
+    import docs_tables
 
-    return {"noise": ("docs/urlb.md", lambda d: mmd_noise.summary_table(d["summary"])),
-            "shares": ("docs/urlb.md", urlb_mmd.share_table), "choices": ("docs/urlb.md", urlb_mmd.choice_table)}
-
-
-@pytest.mark.parametrize("kind", ["noise", "shares", "choices"])
-def test_generated_tables_in_the_docs_are_their_files_rendered(kind):
-    """The table under `<!-- KIND: FILE -->` is, line for line, what the tool renders from FILE: the noise
-    summary (mmd_noise), the pilot's shares and the rule's choices (urlb_mmd)."""
-    page, render = generated_tables()[kind]
-    lines = (ROOT / page).read_text().splitlines()
-    marks = [i for i, line in enumerate(lines) if line.startswith(f"<!-- {kind}: ")]
-    assert len(marks) == 1, f"{page} needs exactly one {kind} table marker"
-    target = lines[marks[0]].removeprefix(f"<!-- {kind}: ").removesuffix(" -->")
-    want = render(json.loads((ROOT / target).read_text()))
-    got = lines[marks[0] + 2: marks[0] + 2 + len(want) + 1]
-    assert got[:len(want)] == want and got[len(want)] == "", f"{page}: the table under {target} is not its file's"
+    text = (ROOT / page).read_text()
+    found = docs_tables.tables(text)
+    assert sorted(k for k, *_ in found) == ["choices", "noise", "shares"], f"{page}: {found}"
+    assert all(end > start + 2 for *_, start, end in found), f"{page}: an empty generated table"
+    assert docs_tables.refresh(text) == text, f"{page}: a generated table differs; run python docs_tables.py"
