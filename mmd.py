@@ -227,7 +227,8 @@ class MMDTestResult:
     p_value: Tensor
     """(L,) wild-bootstrap p-values from the first B1 bootstrap samples and the observed statistic."""
     threshold: Tensor
-    """(L,) corrected levels u * w_l: bandwidth l rejects when p_value[l] <= threshold[l]."""
+    """(L,) corrected levels u * w_l: bandwidth l rejects when p_value[l] <= threshold[l] (in exact arithmetic;
+    the decision compares the statistic with the quantile q_l(u w_l), free of the rounding of u * w_l)."""
     reject: bool
     """True when any bandwidth rejects H0: P = Q."""
 
@@ -269,17 +270,22 @@ def mmd_agg_test(x: Tensor, y: Tensor, bandwidths: Tensor | Sequence[float], R: 
     for l_ in range(L):  # L is small (5): a dense band matrix per bandwidth keeps memory at N^2
         H = x.new_zeros(N, N).index_put_((i.reshape(-1), j.reshape(-1)), h[l_].reshape(-1), accumulate=True)
         boot[l_] = ((H @ eps) * eps).sum(0) / size
+    # a sign pattern of all +1 or all -1 gives the statistic itself: make that tie exact (the product above
+    # sums in another order, and a rounding below the statistic would count as a bootstrap value under it)
+    boot[:, (eps == eps[:1]).all(0)] = statistic.unsqueeze(1)
     first, second = boot[:, :B], boot[:, B:]
 
     p_value = (1.0 + (first >= statistic.unsqueeze(1)).sum(1).to(x.dtype)) / (B + 1)
     sorted_first = torch.sort(torch.cat([first, statistic.unsqueeze(1)], 1), dim=1).values  # (L, B + 1)
     weights = torch.full((L,), 1.0 / L, dtype=x.dtype, device=x.device)
 
-    def level(u: float) -> float:
-        # quantile q_l(u w_l): the ceil((B + 1)(1 - u w_l))-th smallest of the B + 1 values
+    def quantile(u: float) -> Tensor:
+        # q_l(u w_l), (L, 1): the ceil((B + 1)(1 - u w_l))-th smallest of the B + 1 values
         k = torch.ceil((B + 1) * (1.0 - u * weights)).long().clamp(1, B + 1) - 1
-        q = sorted_first.gather(1, k.unsqueeze(1))  # (L, 1)
-        return (second > q).any(0).to(x.dtype).mean().item()
+        return sorted_first.gather(1, k.unsqueeze(1))
+
+    def level(u: float) -> float:
+        return (second > quantile(u)).any(0).to(x.dtype).mean().item()
 
     lo, hi = 0.0, float(1.0 / weights.max())
     for _ in range(bisection_steps):
@@ -289,8 +295,10 @@ def mmd_agg_test(x: Tensor, y: Tensor, bandwidths: Tensor | Sequence[float], R: 
         else:
             hi = mid
     threshold = lo * weights
+    # statistic > q_l(u w_l) is p_value <= u w_l in exact arithmetic; compared as the level was checked, since
+    # lo * weights may round onto the p-value that sits on the step just past the last accepted u
     return MMDTestResult(statistic=statistic, p_value=p_value, threshold=threshold,
-                         reject=bool((p_value <= threshold).any()))
+                         reject=bool((statistic > quantile(lo).squeeze(1)).any()))
 
 
 def skill_mmd_reward(state_feat: Tensor, skill_feat: Tensor, indep_skill_feat: Tensor,

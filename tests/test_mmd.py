@@ -215,6 +215,22 @@ def test_incomplete_statistic_is_unbiased_under_independence_and_positive_under_
     assert alt.mean() > 10 * alt.std(ddof=1) / math.sqrt(len(alt)) and alt.mean() > 0
 
 
+@pytest.fixture
+def one_thread():
+    """One torch thread: many small tests cost several times more in thread hand-offs than in sums."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def decided_by_the_p_values(res, B):
+    """The documented rule: bandwidth l rejects when p_value[l] <= threshold[l]. The p-values lie on the grid
+    j / (B + 1) and the threshold just under a grid point (the supremum of a step function), so half a grid
+    step below it parts the p-values that reject from those that do not, whatever the rounding."""
+    return bool((res.p_value <= res.threshold - 0.5 / (B + 1)).any())
+
+
 def test_agg_test_level_and_power():
     g = torch.Generator().manual_seed(1)
     bw = torch.linspace(0.1, 1.0, 5, dtype=torch.float64) * 3
@@ -231,6 +247,25 @@ def test_agg_test_level_and_power():
     assert res.reject and (res.statistic > 0).all()
     assert res.p_value.shape == res.threshold.shape == (5,) and (res.threshold > 0).all()
     assert (res.threshold <= 1).all() and (res.p_value > 0).all() and (res.p_value <= 1).all()
+
+
+@pytest.mark.parametrize("N, R", [(2, 1), (3, 1), (3, 2), (4, 3)])
+def test_agg_test_cannot_reject_with_too_few_sign_patterns(N, R, one_thread):
+    """With N <= 4 pairs the wild bootstrap has at most 2^(N-1) = 8 sign patterns, so the exact p-value of the
+    statistic is at least 1/8 and no test at level 0.05 may reject, however far apart the samples. 100 draws
+    per case with the samples 5 apart. Before the fix N = 2 rejected 8 of 200 such draws (the threshold
+    lo * w rounded onto the p-value on the step) and N = 4 116 of 200 (the all-ones sign pattern, summed in
+    another order, fell a rounding below the statistic: p-value 1 / (B + 1)), so either bug fails its case
+    with probability > 0.98. A quantile index one too high or `>` for `>=` breaks the decision's agreement
+    with its p-values on every draw."""
+    g = torch.Generator().manual_seed(7 + N + R)
+    bw = torch.linspace(0.1, 1.0, 5, dtype=torch.float64) * 3
+    for _ in range(100):
+        x = torch.randn(N, 2, generator=g, dtype=torch.float64)
+        y = 0.1 * torch.randn(N, 2, generator=g, dtype=torch.float64) + 5.0
+        res = mmd.mmd_agg_test(x, y, bw, R=R, num_bootstrap=200, generator=g)
+        assert not res.reject and not decided_by_the_p_values(res, 200)
+        assert (res.p_value > 0.05).all()
 
 
 def test_agg_test_is_reproducible_with_a_generator():
