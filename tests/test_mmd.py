@@ -231,21 +231,48 @@ def decided_by_the_p_values(res, B):
     return bool((res.p_value <= res.threshold - 0.5 / (B + 1)).any())
 
 
-def test_agg_test_level_and_power():
+def test_agg_test_level_and_power(one_thread):
+    """Level, aggregation and power of MMDAggInc, L = 5 bandwidths, alpha = 0.05.
+
+    Null: 1000 draws of 60 N(0, I) pairs against 60 more, B = 200. The rejection rate must lie in
+    [0.015, 0.065]: this test's rate is about 0.04 (its standard error over 1000 draws is 0.006), so a decision
+    at twice the level (rate 0.08 to 0.10) fails with probability 0.96 to > 0.999 and a test that hardly ever
+    rejects fails too. The per-bandwidth thresholds u w_l must average between alpha / L (Bonferroni, exactly
+    0.01) and alpha (no correction): the mean of 1000 draws is about 0.022 with standard error 0.0004, and the
+    band (1.25 alpha / L, 0.8 alpha) is more than 20 standard errors from it, so Bonferroni, no correction or
+    the level 0.10 (mean 0.046) fail with probability > 0.999 (Bonferroni set after the bisection, at 0.01,
+    off the p-values' grid, fails the per-draw check below first). Every draw must decide as its p-values and
+    thresholds say: a quantile index one too high (the `- 1` dropped) leaves the threshold a grid step above
+    the decision (or indexes past the B + 1 values), which fails on the first draw with a p-value on that step.
+    Identical samples (every h_ij = 0, statistic and bootstrap exactly 0) must have p-value 1: counting
+    `>` instead of `>=` gives 1 / (B + 1). Power: 20 draws shifted by 1 in each coordinate must all reject; a
+    test with power 0.8 there fails with probability 0.99.
+    """
     g = torch.Generator().manual_seed(1)
-    bw = torch.linspace(0.1, 1.0, 5, dtype=torch.float64) * 3
-    rejections = 0
-    draws = 200
+    alpha, L, B, draws = 0.05, 5, 200, 1000
+    bw = torch.linspace(0.1, 1.0, L, dtype=torch.float64) * 3
+    rejections, thresholds = 0, []
     for _ in range(draws):
         x = torch.randn(60, 2, generator=g, dtype=torch.float64)
         y = torch.randn(60, 2, generator=g, dtype=torch.float64)
-        rejections += mmd.mmd_agg_test(x, y, bw, R=20, num_bootstrap=200, generator=g).reject
-    assert rejections / draws <= 0.08
+        res = mmd.mmd_agg_test(x, y, bw, R=20, alpha=alpha, num_bootstrap=B, generator=g)
+        assert res.reject == decided_by_the_p_values(res, B)
+        rejections += res.reject
+        thresholds.append(res.threshold)
+    assert 0.015 <= rejections / draws <= 0.065
+    mean_threshold = torch.stack(thresholds).mean().item()
+    assert 1.25 * alpha / L < mean_threshold < 0.8 * alpha
+
     x = torch.randn(60, 2, generator=g, dtype=torch.float64)
-    y = torch.randn(60, 2, generator=g, dtype=torch.float64) + 1.0
-    res = mmd.mmd_agg_test(x, y, bw, R=20, generator=g)
-    assert res.reject and (res.statistic > 0).all()
-    assert res.p_value.shape == res.threshold.shape == (5,) and (res.threshold > 0).all()
+    res = mmd.mmd_agg_test(x, x.clone(), bw, R=20, alpha=alpha, num_bootstrap=B, generator=g)
+    assert (res.statistic == 0).all() and (res.p_value == 1).all() and not res.reject
+
+    for _ in range(20):
+        x = torch.randn(60, 2, generator=g, dtype=torch.float64)
+        y = torch.randn(60, 2, generator=g, dtype=torch.float64) + 1.0
+        res = mmd.mmd_agg_test(x, y, bw, R=20, generator=g)
+        assert res.reject and (res.statistic > 0).all() and res.reject == decided_by_the_p_values(res, 500)
+    assert res.p_value.shape == res.threshold.shape == (L,) and (res.threshold > 0).all()
     assert (res.threshold <= 1).all() and (res.p_value > 0).all() and (res.p_value <= 1).all()
 
 
