@@ -105,10 +105,15 @@ def test_statistic_orders_independent_below_disjoint_regions():
 
 
 def test_independence_test_keeps_its_level():
+    """600 draws of final states independent of the skill (10 skills x 10 runs): at most 43 rejections. A test
+    rejecting at its level 0.05 passes with probability 0.992 (binomial), one rejecting 0.10 of the time fails
+    with probability 0.990. This test's own rate here is about 0.014 (0.044 with ALPHA = 0.10: the balanced
+    skills make it conservative), so a wrong ALPHA of 0.10 keeps the level and passes; what fails is a
+    rejection rate of 0.10."""
     rng = np.random.default_rng(5)
-    rejections = sum(maze_mmd.independence_test(rng.normal(0, 0.5, (10, 20, 2)), seed=s)["agg_reject"]
-                     for s in range(40))
-    assert rejections <= 6  # alpha = 0.05: 2 expected; P(>= 7) < 1e-3 at the nominal level
+    rejections = sum(maze_mmd.independence_test(rng.normal(0, 0.5, (10, 10, 2)), seed=s)["agg_reject"]
+                     for s in range(600))
+    assert rejections <= 43
 
 
 def test_spearman_matches_scipy_and_the_verdict_rule():
@@ -119,12 +124,12 @@ def test_spearman_matches_scipy_and_the_verdict_rule():
     assert np.isnan(maze_mmd.spearman(np.ones(5), np.arange(5.0)))
     up = np.arange(20.0)
     noisy = up + rng.normal(0, 2, 20)
-    for ys, rule in ((noisy, "agree"), (-noisy, "disagree"), (rng.normal(size=20), None)):
+    for ys, rule in ((noisy, "agree"), (-noisy, "disagree"), (rng.normal(size=20), "cannot tell")):
         s = maze_mmd.spearman_interval(up, ys, n_boot=2000)
         assert s["lo"] <= s["rho"] <= s["hi"]
-        assert s["verdict"] == maze_mmd.verdict(s["lo"], s["hi"])
-        if rule:
-            assert s["verdict"] == rule
+        assert s["verdict"] == rule
+    assert maze_mmd.verdict(0.1, 0.5) == "agree" and maze_mmd.verdict(-0.5, -0.1) == "disagree"
+    assert maze_mmd.verdict(-0.1, 0.2) == maze_mmd.verdict(0.0, 0.5) == maze_mmd.verdict(-0.5, 0.0) == "cannot tell"
     with pytest.raises(ValueError, match="at least 3"):
         maze_mmd.spearman_interval([1, 2], [1, 2])
 
