@@ -38,19 +38,37 @@ def test_intervals_are_rliables_to_the_last_digit():
 
 
 def test_intervals_with_different_numbers_of_runs_agree_with_rliables():
-    """Different numbers of runs: the same resampling, other draws; the intervals agree to Monte Carlo error
-    (with 2,000 replications, a few hundredths for scores in [0, 1]), and the points exactly."""
+    """Different numbers of runs (6 against 9, 4 tasks): the same resampling as rliable's, other draws. Both
+    ends of both intervals, the IQM difference and P(A > B), from compare with 100,000 replications against
+    rliable's StratifiedIndependentBootstrap and percentile intervals with 20,000 (inside rliable's bootstrap,
+    for speed, the IQM by a sort and verdicts' P(A > B), which the test below ties to rliable's), within 0.008; the
+    points exactly, from rliable's metrics. An end's Monte Carlo error (the two estimates' difference) has
+    standard deviation 0.0014 to 0.0024 here (P(A > B) moves in steps of 1/216), so 0.008 is at least 3.3 of
+    them, and an end off by 0.014 or more fails with probability > 0.99: a 90% interval for the 95% one moves
+    the ends by 0.014 to 0.028, resampling B from A's number of runs three of them by 0.014 to 0.028 (each
+    tried: each fails)."""
     rng = np.random.default_rng(2)
-    a, b = rng.uniform(0, 1, (3, 4)), rng.uniform(0.3, 1.3, (5, 4))
-    got = verdicts.compare(a, b, reps=2000, seed=1)
-    funcs = {"difference": lambda x, y: np.array([metrics.aggregate_iqm(x) - metrics.aggregate_iqm(y)])}
+    a, b = rng.uniform(0, 1, (6, 4)), rng.uniform(0.3, 1.3, (9, 4))
+    got = verdicts.compare(a, b, reps=100_000, seed=1)
+
+    def iqm(x):  # rliable's IQM (scipy's 25%-trimmed mean of all runs x tasks) without scipy's per-call cost
+        s = np.sort(x, axis=None)
+        return s[len(s) // 4:len(s) - len(s) // 4].mean()
+
+    assert iqm(a) == pytest.approx(metrics.aggregate_iqm(a), abs=1e-15)
+    assert iqm(b) == pytest.approx(metrics.aggregate_iqm(b), abs=1e-15)
+
+    def both(x, y):
+        return np.array([iqm(x) - iqm(y), verdicts.probability_of_improvement(x, y)])
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FutureWarning)
         np.random.seed(1)  # noqa: NPY002
-        point, ci = rly.get_interval_estimates({"p": [a, b]}, funcs["difference"], reps=2000)
-    assert got["difference"][0] == pytest.approx(float(point["p"][0]))
-    assert got["difference"][1:] == pytest.approx(list(ci["p"][:, 0]), abs=0.04)
-    assert got["improvement"][0] == pytest.approx(metrics.probability_of_improvement(a, b))
+        _, ci = rly.get_interval_estimates({"p": [a, b]}, both, reps=20_000)
+    for i, name in enumerate(("difference", "improvement")):
+        assert got[name][1:] == pytest.approx(list(ci["p"][:, i]), abs=0.008), name
+    assert got["difference"][0] == pytest.approx(metrics.aggregate_iqm(a) - metrics.aggregate_iqm(b), abs=1e-12)
+    assert got["improvement"][0] == pytest.approx(metrics.probability_of_improvement(a, b), abs=1e-12)
 
 
 @pytest.mark.parametrize("shape", [(3, 4), (3, 7), (5, 2), (1, 3)])
