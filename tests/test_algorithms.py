@@ -94,13 +94,17 @@ def test_bad_snapshots_fail_fast_before_any_environment(script, walker_snapshots
     ({"env_id": "walker_run", "mode": "finetune"}, ValueError, "needs --snapshot-path"),
     ({"env_id": "walker", "mode": "finetune", "snapshot_path": "x.pt"}, ValueError, "needs a URLB task"),
     ({"batch_size": 0}, ValueError, "--batch-size=0"),
-    ({"knn_k": 64}, ValueError, "--knn-k"),
+    ({"batch_size": 4}, ValueError, r"--batch-size must be >= 8 for the (kNN|contrastive) "),
 ])
 def test_bad_flags(script, tmp_path, kw, err, match):
-    if not set(kw) <= {f.name for f in dataclasses.fields(load(script).Args) if f.init}:
-        pytest.skip(f"{script} has no flag {set(kw)}")
     with pytest.raises(err, match=match):
         run(script, tmp_path, **kw)
+
+
+@pytest.mark.parametrize("script", [s for s in SCRIPTS if s != "becl_ddpg"])  # BeCL's reward has no kNN
+def test_knn_k_must_be_below_the_batch_size(script, tmp_path):
+    with pytest.raises(ValueError, match=r"--knn-k must be below --batch-size \(32\), got 32"):
+        run(script, tmp_path, knn_k=32)
 
 
 def test_a_flag_the_script_lacks_is_an_error_not_dropped(tmp_path):
@@ -116,9 +120,14 @@ def test_cuda_is_hidden_from_a_test_that_does_not_ask_for_it():
 @pytest.mark.cuda
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_a_run_on_cuda_trains_and_writes_finite_weights(tmp_path):
+    """The run used the GPU, not a silent fall-back to the CPU: config.json's `cuda` is the device used (not the
+    flag), and the snapshot's weights, saved from the device they trained on, load back onto CUDA."""
     run("husd_ddpg", tmp_path, num_train_frames=600, num_eval_trajectories=2, cuda=True)
+    assert json.loads((tmp_path / "config.json").read_text())["cuda"] is True
     snap = torch.load(tmp_path / "snapshot_600.pt", weights_only=False)
-    assert all(torch.isfinite(v).all() for part in ("actor", "critic", "cic") for v in snap[part].values())
+    weights = [v for part in ("actor", "critic", "cic") for v in snap[part].values()]
+    assert {v.device.type for v in weights} == {"cuda"}
+    assert all(torch.isfinite(v).all() for v in weights)
 
 
 def wandb_history(run_file):
