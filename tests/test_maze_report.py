@@ -324,13 +324,18 @@ def test_replace_atomically_keeps_the_old_file_when_a_write_fails(tmp_path):
     assert path.read_text() == "new, whole" and sorted(tmp_path.iterdir()) == [path]
 
 
-def test_report_errors(tmp_path):
+def test_report_errors(tmp_path, capsys):
     with pytest.raises(FileNotFoundError, match="no finished runs"):
         maze_report.report(tmp_path, tmp_path / "out")
     with pytest.raises(SystemExit, match="no finished runs"):  # the command line says it without a traceback
         maze_report.main(["--runs-from", str(tmp_path), "--out", str(tmp_path / "out")])
-    with pytest.raises(SystemExit):
-        maze_report.main(["--workers", "0"])
+    capsys.readouterr()
+    # argparse's error: exit status 2 and the message on stderr; the folders are temporary, so that without the
+    # check the report would fail on them (another message) rather than rebuild results/maze in place
+    with pytest.raises(SystemExit) as e:
+        maze_report.main(["--workers", "0", "--runs-from", str(tmp_path), "--out", str(tmp_path / "out")])
+    assert e.value.code == 2 and "error: --workers must be >= 1, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
     write_run(tmp_path / "a", "nowhere", "husd", 0, clustered())
     with pytest.raises(ValueError, match="not a maze layout"):
         maze_report.report(tmp_path / "a", tmp_path / "out")
