@@ -83,8 +83,8 @@ def test_tiny_sweep_through_submitit_then_report(tmp_path):
     try:
         res = urlb_skills.main(urlb_skills.Args(snapshot=str(snapshot), out=str(tmp_path / "out"), num_skills=2,
                                                 steps=10, columns=2, size=32))
-    except urlb_env.RenderingUnavailable:
-        return
+    except urlb_env.RenderingUnavailable as e:  # the rest passed; the picture cannot be checked on this machine
+        pytest.skip(f"the sweep and its report pass; urlb_skills' picture needs rendering, unavailable here: {e}")
     assert Path(res["png"]).name == "skills_walker_cic_ddpg.png"
 
 
