@@ -53,12 +53,13 @@ def test_skill_sweep_keeps_the_candidate_with_the_best_reward(script, walker_sna
     def step(self, action):
         obs, _, term, trunc, info = real_step(self, action)
         z = log[-1][1]
-        # continuous skills c * ones: best c = 0.6 of linspace(0, 1, 6); one-hot: best index 5; MOSS's half
-        # layout: best the control half at c = 0.5 of linspace(0, 1, 3)
+        # continuous skills c * ones: best c = 0.6 of linspace(0, 1, 6); one-hot: best index 5 (1.05; the next,
+        # index 15, 0.15: no tie for argmax's first-index rule to break); MOSS's half layout: best the control
+        # half at c = 0.5 of linspace(0, 1, 3)
         if script == "moss_ddpg":
             reward = -abs(float(z[16:].mean()) - 0.62) - float(z[:16].mean())
         elif script == "becl_ddpg":
-            reward = float(z.argmax() == 5) + 0.1 * z.argmax()
+            reward = float(z.argmax() == 5) + 0.01 * z.argmax()
         else:
             reward = -abs(float(z.mean()) - 0.62)
         return obs, reward, term, trunc, info
@@ -133,8 +134,10 @@ def test_loading_a_snapshot_keeps_actor_and_critic_trunk_and_resets_the_heads(sc
     for k, v in snap["critic"].items():
         if k.startswith("trunk."):
             assert torch.equal(seen["critic"][k], v), k
-        else:  # a fresh Q head: freshly initialised, not the snapshot's
-            assert not torch.equal(seen["critic"][k], v) or k.endswith("bias"), k
+        else:  # a fresh Q head, weights and biases: weight_init's (zero biases), not the snapshot's trained ones
+            assert not torch.equal(seen["critic"][k], v), k
+            if k.endswith("bias"):
+                assert not seen["critic"][k].any() and v.any(), k
     assert all(torch.equal(seen["critic_target"][k], v) for k, v in seen["critic"].items())  # target = critic
 
 
