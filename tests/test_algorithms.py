@@ -6,7 +6,6 @@ import dataclasses
 import json
 import math
 import os
-import time
 
 import numpy as np
 import pytest
@@ -66,10 +65,16 @@ def test_walker_finetune_from_snapshot_writes_eval_csv(script, walker_snapshots,
 def test_bad_snapshots_fail_fast_before_any_environment(script, walker_snapshots, tmp_path, monkeypatch):
     mod = load(script)
 
-    def no_env(*a, **k):
-        raise AssertionError("an environment was built before the snapshot was checked")
+    def refuse(what):
+        def f(*a, **k):
+            raise AssertionError(f"{what} before the snapshot was checked")
+        return f
 
-    monkeypatch.setattr(mod, "make_env", no_env)
+    # fast as a count of work, not a wall-clock bound: the checks run in resolve(), so nothing after it may run:
+    # no run folder, no seeding or threads, no environment, no networks
+    for name, what in (("open_run_dir", "the run folder was opened"), ("seed_everything", "the run was seeded"),
+                       ("make_env", "an environment was built"), ("Agent", "the networks were built")):
+        monkeypatch.setattr(mod, name, refuse(what))
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(walker_snapshots[script].read_bytes()[:1000])
     other_algo = tmp_path / "other.pt"
@@ -81,10 +86,9 @@ def test_bad_snapshots_fail_fast_before_any_environment(script, walker_snapshots
              (walker_snapshots[script], ValueError, "'walker' domain")]
     for path, err, match in cases:
         env_id = "quadruped_run" if path == walker_snapshots[script] else "walker_run"
-        t0 = time.time()
         with pytest.raises(err, match=match):
             run(script, tmp_path / "ft", env_id=env_id, mode="finetune", snapshot_path=str(path))
-        assert time.time() - t0 < 1.0
+        assert not (tmp_path / "ft").exists()
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
