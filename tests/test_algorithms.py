@@ -6,7 +6,6 @@ import dataclasses
 import json
 import math
 import os
-import time
 
 import numpy as np
 import pytest
@@ -66,10 +65,16 @@ def test_walker_finetune_from_snapshot_writes_eval_csv(script, walker_snapshots,
 def test_bad_snapshots_fail_fast_before_any_environment(script, walker_snapshots, tmp_path, monkeypatch):
     mod = load(script)
 
-    def no_env(*a, **k):
-        raise AssertionError("an environment was built before the snapshot was checked")
+    def refuse(what):
+        def f(*a, **k):
+            raise AssertionError(f"{what} before the snapshot was checked")
+        return f
 
-    monkeypatch.setattr(mod, "make_env", no_env)
+    # fast as a count of work, not a wall-clock bound: the checks run in resolve(), so nothing after it may run:
+    # no run folder, no seeding or threads, no environment, no networks
+    for name, what in (("open_run_dir", "the run folder was opened"), ("seed_everything", "the run was seeded"),
+                       ("make_env", "an environment was built"), ("Agent", "the networks were built")):
+        monkeypatch.setattr(mod, name, refuse(what))
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(walker_snapshots[script].read_bytes()[:1000])
     other_algo = tmp_path / "other.pt"
@@ -81,10 +86,9 @@ def test_bad_snapshots_fail_fast_before_any_environment(script, walker_snapshots
              (walker_snapshots[script], ValueError, "'walker' domain")]
     for path, err, match in cases:
         env_id = "quadruped_run" if path == walker_snapshots[script] else "walker_run"
-        t0 = time.time()
         with pytest.raises(err, match=match):
             run(script, tmp_path / "ft", env_id=env_id, mode="finetune", snapshot_path=str(path))
-        assert time.time() - t0 < 1.0
+        assert not (tmp_path / "ft").exists()
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
@@ -94,13 +98,17 @@ def test_bad_snapshots_fail_fast_before_any_environment(script, walker_snapshots
     ({"env_id": "walker_run", "mode": "finetune"}, ValueError, "needs --snapshot-path"),
     ({"env_id": "walker", "mode": "finetune", "snapshot_path": "x.pt"}, ValueError, "needs a URLB task"),
     ({"batch_size": 0}, ValueError, "--batch-size=0"),
-    ({"knn_k": 64}, ValueError, "--knn-k"),
+    ({"batch_size": 4}, ValueError, r"--batch-size must be >= 8 for the (kNN|contrastive) "),
 ])
 def test_bad_flags(script, tmp_path, kw, err, match):
-    if not set(kw) <= {f.name for f in dataclasses.fields(load(script).Args) if f.init}:
-        pytest.skip(f"{script} has no flag {set(kw)}")
     with pytest.raises(err, match=match):
         run(script, tmp_path, **kw)
+
+
+@pytest.mark.parametrize("script", [s for s in SCRIPTS if s != "becl_ddpg"])  # BeCL's reward has no kNN
+def test_knn_k_must_be_below_the_batch_size(script, tmp_path):
+    with pytest.raises(ValueError, match=r"--knn-k must be below --batch-size \(32\), got 32"):
+        run(script, tmp_path, knn_k=32)
 
 
 def test_a_flag_the_script_lacks_is_an_error_not_dropped(tmp_path):
@@ -116,9 +124,14 @@ def test_cuda_is_hidden_from_a_test_that_does_not_ask_for_it():
 @pytest.mark.cuda
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_a_run_on_cuda_trains_and_writes_finite_weights(tmp_path):
+    """The run used the GPU, not a silent fall-back to the CPU: config.json's `cuda` is the device used (not the
+    flag), and the snapshot's weights, saved from the device they trained on, load back onto CUDA."""
     run("husd_ddpg", tmp_path, num_train_frames=600, num_eval_trajectories=2, cuda=True)
+    assert json.loads((tmp_path / "config.json").read_text())["cuda"] is True
     snap = torch.load(tmp_path / "snapshot_600.pt", weights_only=False)
-    assert all(torch.isfinite(v).all() for part in ("actor", "critic", "cic") for v in snap[part].values())
+    weights = [v for part in ("actor", "critic", "cic") for v in snap[part].values()]
+    assert {v.device.type for v in weights} == {"cuda"}
+    assert all(torch.isfinite(v).all() for v in weights)
 
 
 def wandb_history(run_file):

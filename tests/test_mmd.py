@@ -215,22 +215,84 @@ def test_incomplete_statistic_is_unbiased_under_independence_and_positive_under_
     assert alt.mean() > 10 * alt.std(ddof=1) / math.sqrt(len(alt)) and alt.mean() > 0
 
 
-def test_agg_test_level_and_power():
+@pytest.fixture
+def one_thread():
+    """One torch thread: many small tests cost several times more in thread hand-offs than in sums."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def decided_by_the_p_values(res, B):
+    """The documented rule: bandwidth l rejects when p_value[l] <= threshold[l]. The p-values lie on the grid
+    j / (B + 1) and the threshold just under a grid point (the supremum of a step function), so half a grid
+    step below it parts the p-values that reject from those that do not, whatever the rounding."""
+    return bool((res.p_value <= res.threshold - 0.5 / (B + 1)).any())
+
+
+def test_agg_test_level_and_power(one_thread):
+    """Level, aggregation and power of MMDAggInc, L = 5 bandwidths, alpha = 0.05.
+
+    Null: 1000 draws of 60 N(0, I) pairs against 60 more, B = 200. The rejection rate must lie in
+    [0.015, 0.065]: this test's rate is about 0.04 (its standard error over 1000 draws is 0.006), so a decision
+    at twice the level (rate 0.08 to 0.10) fails with probability 0.96 to > 0.999 and a test that hardly ever
+    rejects fails too. The per-bandwidth thresholds u w_l must average between alpha / L (Bonferroni, exactly
+    0.01) and alpha (no correction): the mean of 1000 draws is about 0.022 with standard error 0.0004, and the
+    band (1.25 alpha / L, 0.8 alpha) is more than 20 standard errors from it, so Bonferroni, no correction or
+    the level 0.10 (mean 0.046) fail with probability > 0.999 (Bonferroni set after the bisection, at 0.01,
+    off the p-values' grid, fails the per-draw check below first). Every draw must decide as its p-values and
+    thresholds say: a quantile index one too high (the `- 1` dropped) leaves the threshold a grid step above
+    the decision (or indexes past the B + 1 values), which fails on the first draw with a p-value on that step.
+    Identical samples (every h_ij = 0, statistic and bootstrap exactly 0) must have p-value 1: counting
+    `>` instead of `>=` gives 1 / (B + 1). Power: 20 draws shifted by 1 in each coordinate must all reject; a
+    test with power 0.8 there fails with probability 0.99.
+    """
     g = torch.Generator().manual_seed(1)
-    bw = torch.linspace(0.1, 1.0, 5, dtype=torch.float64) * 3
-    rejections = 0
-    draws = 200
+    alpha, L, B, draws = 0.05, 5, 200, 1000
+    bw = torch.linspace(0.1, 1.0, L, dtype=torch.float64) * 3
+    rejections, thresholds = 0, []
     for _ in range(draws):
         x = torch.randn(60, 2, generator=g, dtype=torch.float64)
         y = torch.randn(60, 2, generator=g, dtype=torch.float64)
-        rejections += mmd.mmd_agg_test(x, y, bw, R=20, num_bootstrap=200, generator=g).reject
-    assert rejections / draws <= 0.08
+        res = mmd.mmd_agg_test(x, y, bw, R=20, alpha=alpha, num_bootstrap=B, generator=g)
+        assert res.reject == decided_by_the_p_values(res, B)
+        rejections += res.reject
+        thresholds.append(res.threshold)
+    assert 0.015 <= rejections / draws <= 0.065
+    mean_threshold = torch.stack(thresholds).mean().item()
+    assert 1.25 * alpha / L < mean_threshold < 0.8 * alpha
+
     x = torch.randn(60, 2, generator=g, dtype=torch.float64)
-    y = torch.randn(60, 2, generator=g, dtype=torch.float64) + 1.0
-    res = mmd.mmd_agg_test(x, y, bw, R=20, generator=g)
-    assert res.reject and (res.statistic > 0).all()
-    assert res.p_value.shape == res.threshold.shape == (5,) and (res.threshold > 0).all()
+    res = mmd.mmd_agg_test(x, x.clone(), bw, R=20, alpha=alpha, num_bootstrap=B, generator=g)
+    assert (res.statistic == 0).all() and (res.p_value == 1).all() and not res.reject
+
+    for _ in range(20):
+        x = torch.randn(60, 2, generator=g, dtype=torch.float64)
+        y = torch.randn(60, 2, generator=g, dtype=torch.float64) + 1.0
+        res = mmd.mmd_agg_test(x, y, bw, R=20, generator=g)
+        assert res.reject and (res.statistic > 0).all() and res.reject == decided_by_the_p_values(res, 500)
+    assert res.p_value.shape == res.threshold.shape == (L,) and (res.threshold > 0).all()
     assert (res.threshold <= 1).all() and (res.p_value > 0).all() and (res.p_value <= 1).all()
+
+
+@pytest.mark.parametrize("N, R", [(2, 1), (3, 1), (3, 2), (4, 3)])
+def test_agg_test_cannot_reject_with_too_few_sign_patterns(N, R, one_thread):
+    """With N <= 4 pairs the wild bootstrap has at most 2^(N-1) = 8 sign patterns, so the exact p-value of the
+    statistic is at least 1/8 and no test at level 0.05 may reject, however far apart the samples. 100 draws
+    per case with the samples 5 apart. Before the fix N = 2 rejected 8 of 200 such draws (the threshold
+    lo * w rounded onto the p-value on the step) and N = 4 116 of 200 (the all-ones sign pattern, summed in
+    another order, fell a rounding below the statistic: p-value 1 / (B + 1)), so either bug fails its case
+    with probability > 0.98. A quantile index one too high or `>` for `>=` breaks the decision's agreement
+    with its p-values on every draw."""
+    g = torch.Generator().manual_seed(7 + N + R)
+    bw = torch.linspace(0.1, 1.0, 5, dtype=torch.float64) * 3
+    for _ in range(100):
+        x = torch.randn(N, 2, generator=g, dtype=torch.float64)
+        y = 0.1 * torch.randn(N, 2, generator=g, dtype=torch.float64) + 5.0
+        res = mmd.mmd_agg_test(x, y, bw, R=R, num_bootstrap=200, generator=g)
+        assert not res.reject and not decided_by_the_p_values(res, 200)
+        assert (res.p_value > 0.05).all()
 
 
 def test_agg_test_is_reproducible_with_a_generator():
