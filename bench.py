@@ -368,8 +368,46 @@ def bench_stages(frames: int = 6000, width: int = 256) -> None:
     write("stages", {"frames": frames + width, "width": width, "pretrain": results}, "\n".join(lines))
 
 
+def bench_batch(frames: int = 2000, width: int = 256, batches: tuple[int, ...] = (256, 1024)) -> None:
+    """Quadruped pretraining of HUSD and CIC at hidden `width` and each batch size, one thread per run, the two
+    batch sizes of a script side by side: what a row at the paper's batch (1024) costs against the reduced
+    study's (256)."""
+    import subprocess
+
+    results: dict[str, dict[str, float]] = {}
+    seed_frames = max(batches)
+    with tempfile.TemporaryDirectory() as d:
+        for script in ("husd_ddpg", "cic_ddpg"):
+            procs = {}
+            for b in batches:
+                cmd = [sys.executable, str(Path(__file__).parent / f"{script}.py"), "--env-id", "quadruped",
+                       "--num-train-frames", str(frames + seed_frames), "--num-seed-frames", str(seed_frames),
+                       "--hidden-dim", str(width), "--batch-size", str(b), "--eval-every-frames", str(10**9),
+                       "--threads", "1", "--no-progress", "--run-dir", f"{d}/{script}_{b}", "--buffer-size", "20000",
+                       "--num-eval-episodes", "1"]
+                procs[f"{script} batch {b}"] = (time.perf_counter(), subprocess.Popen(cmd, stdout=subprocess.DEVNULL))
+            for name, (t0, proc) in procs.items():
+                if proc.wait() != 0:
+                    raise RuntimeError(f"bench batch: {name} failed")
+                seconds = time.perf_counter() - t0
+                results[name] = {"frames": frames + seed_frames, "seconds": seconds,
+                                 "fps": (frames + seed_frames) / seconds}
+    lines = [f"Quadruped pretraining at hidden {width}, one thread per run, the two batch sizes of a script side by "
+             f"side: {frames + seed_frames:,} frames ({seed_frames} random seed frames, then an update every 2 "
+             "frames), including start-up and one final evaluation episode.", "",
+             "| run | seconds | frames/s | hours per 250k frames |", "|---|---|---|---|"]
+    for name, r in results.items():
+        lines.append(f"| {name} | {r['seconds']:.1f} | {r['fps']:.1f} | {250_000 / r['fps'] / 3600:.2f} |")
+    ratios = {s: results[f"{s} batch {batches[0]}"]["fps"] / results[f"{s} batch {batches[-1]}"]["fps"]
+              for s in ("husd_ddpg", "cic_ddpg")}
+    lines += ["", "Batch " + f"{batches[-1]} against {batches[0]}, time per frame: "
+              + ", ".join(f"{s} {v:.2f}x" for s, v in ratios.items()) + "."]
+    write("batch", {"frames": frames + seed_frames, "width": width, "batches": list(batches), "pretrain": results,
+                    "time_ratio": ratios}, "\n".join(lines))
+
+
 SECTIONS: dict[str, Callable[[], None]] = {"mmd": bench_mmd, "maze": bench_maze, "urlb": bench_urlb,
-                                           "agents": bench_agents, "stages": bench_stages}
+                                           "agents": bench_agents, "stages": bench_stages, "batch": bench_batch}
 
 
 # section -> (heading, what it measures)
@@ -380,6 +418,8 @@ PAGE_SECTIONS = {
     "urlb": ("URLB environments", "the simulator alone, random actions"),
     "agents": ("Agents", "one update of every script at the maze and URLB sizes, and whole pretraining loops"),
     "stages": ("Reduced URLB stages", "walker pretraining at the reduced URLB study's width, two runs side by side"),
+    "batch": ("The paper's batch at reduced width", "quadruped pretraining of HUSD and CIC at width 256, batch 256 "
+                                                     "against 1024"),
 }
 
 
