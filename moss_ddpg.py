@@ -594,7 +594,8 @@ def main(args: Args) -> dict:
     # time_s: the whole run across resumes (None if an earlier process did not record its share)
     this_process = time.time() - start_time
     result: dict = {"frames": loop.step, "time_s": None if loop.elapsed_s is None else loop.elapsed_s + this_process,
-                    "time_s_this_process": this_process, "eval_time_s": loop.eval_s}
+                    "time_s_this_process": this_process, "eval_time_s": loop.eval_s,
+                    "cpu_info": cpu_info()}
     if args.mode == "pretrain":
         save_snapshot(agent, args, obs_dim, act_dim, loop.step, run_dir)
     if args.is_maze:
@@ -1114,9 +1115,10 @@ class RunLog:
 
 
 def write_config(args: Args, run_dir: Path, device: torch.device, resumed_at: int | None) -> dict:
-    """config.json: every flag (`cuda`: the device used, not the flag), this machine's CPU, library versions and
-    the commit that began the run (a resumed run adds the frame, commit and CPU of each resume)."""
-    config = {**asdict(args), "cuda": device.type == "cuda", "cpu": cpu_model(),
+    """config.json: every flag (`cuda`: the device used, not the flag), this machine's CPU (`cpu`: its model name;
+    `cpu_info`: `cpu_info()`), library versions and the commit that began the run (a resumed run adds the frame,
+    commit and CPU of each resume)."""
+    config = {**asdict(args), "cuda": device.type == "cuda", "cpu": cpu_model(), "cpu_info": cpu_info(),
               "versions": {"python": sys.version.split()[0], "torch": torch.__version__, "numpy": np.__version__},
               "git_commit": git_commit()}
     if resumed_at is not None and (run_dir / "config.json").exists():  # keep the commit that began the run
@@ -1125,8 +1127,8 @@ def write_config(args: Args, run_dir: Path, device: torch.device, resumed_at: in
         except ValueError:  # unreadable: the first commit is unknown
             began = {"git_commit": None}
         config["resumed_at"] = [*began.get("resumed_at", []), {"frame": resumed_at, "git_commit": config["git_commit"],
-                                                                "cpu": config["cpu"]}]
-        config["cpu"] = began.get("cpu")
+                                                                "cpu": config["cpu"], "cpu_info": config["cpu_info"]}]
+        config["cpu"], config["cpu_info"] = began.get("cpu"), began.get("cpu_info")
         config["git_commit"] = began.get("git_commit")
     (run_dir / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
     return config
@@ -1142,6 +1144,33 @@ def cpu_model() -> str | None:
     except OSError:
         pass
     return platform.processor() or None
+
+
+def cpu_info() -> dict:
+    """The machine of a run's numbers, for config.json and done.json: the CPU as Linux's /proc/cpuinfo gives it
+    (vendor, family, model, stepping, model name, and those of `isa` it has: the instruction sets that change the
+    libraries' code paths, so speed and float bits), elsewhere what `platform` gives; the logical CPUs and torch's
+    threads; torch's CPU code path and its MKL version; the C library; the variables that pin code paths."""
+    isa = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_bf16", "avx512_fp16", "amx_bf16", "amx_tile")
+    pins = ("MKL_", "ATEN_", "NPY_", "ONEDNN_", "DNNL_", "OMP_", "OPENBLAS_", "GLIBC_")
+    try:
+        first = Path("/proc/cpuinfo").read_text().split("\n\n")[0]
+        field = dict(re.findall(r"^([^\t:]+?)\s*:\s*(.*)$", first, flags=re.M))
+        flags = set((field.get("flags") or field.get("Features") or "").split())
+        info: dict = {"vendor": field.get("vendor_id") or field.get("CPU implementer"),
+                      "family": field.get("cpu family") or field.get("CPU architecture"),
+                      "model": field.get("model") or field.get("CPU part"),
+                      "stepping": field.get("stepping") or field.get("CPU revision"),
+                      "model_name": field.get("model name"), "flags": [f for f in isa if f in flags]}
+    except OSError:  # not Linux
+        info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine()}
+    mkl = re.search(r"Math Kernel Library Version ([\d.]+)", torch.__config__.show())
+    info.update({"logical_cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+                 "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(), "torch": torch.__version__,
+                 "mkl": mkl.group(1) if mkl else None if torch.backends.mkl.is_available() else "none",
+                 "libc": " ".join(platform.libc_ver()).strip() or None,
+                 "env": {k: v for k, v in sorted(os.environ.items()) if k.startswith(pins)}})
+    return info
 
 
 def git_commit() -> str | None:

@@ -34,6 +34,8 @@ def test_maze_pretraining_end_to_end(script, tmp_path):
     if os.path.exists("/proc/cpuinfo"):  # Linux: the model name the kernel reports
         with open("/proc/cpuinfo") as f:
             assert cfg["cpu"] and f"model name\t: {cfg['cpu']}" in f.read()
+    # the machine in full, in config.json (the process that began the run) and done.json (the one that ended it)
+    assert cfg["cpu_info"] == json.loads((tmp_path / "done.json").read_text())["cpu_info"] == load(script).cpu_info()
     assert cfg["exp_name"] == script and cfg["mode"] == "pretrain"
     data = maze_env.load_trajectories(tmp_path / "trajectories.npz")
     assert data["positions"].shape == (10, 3, 51, 2) and data["positions_det"].shape == (10, 1, 51, 2)
@@ -43,6 +45,39 @@ def test_maze_pretraining_end_to_end(script, tmp_path):
     assert res["coverage_0.5"] > maze_env.coverage(data["positions"][:, :, :1], "square_a", 0.5)
     assert res["chance"] == 0.1
     assert list(tmp_path.glob("events.out.tfevents.*"))
+
+
+def test_cpu_info_is_what_cpuinfo_and_torch_say(monkeypatch):
+    """config.json's and done.json's cpu_info: vendor, family, model, stepping and the speed- or bit-changing
+    flags as /proc/cpuinfo's first processor gives them, the threads, torch's code path and MKL version, the
+    variables that pin code paths; without /proc/cpuinfo, what `platform` gives."""
+    mod = load("husd_ddpg")
+    fake = ("processor\t: 0\nvendor_id\t: GenuineIntel\ncpu family\t: 6\nmodel\t\t: 143\nmodel name\t: Some Xeon\n"
+            "stepping\t: 8\nflags\t\t: fpu sse4_2 avx avx2 fma avx512f avx512_bf16 amx_bf16 amx_tile\n\n"
+            "processor\t: 1\nvendor_id\t: AuthenticAMD\n")
+    real = mod.Path.read_text
+    monkeypatch.setattr(mod.Path, "read_text", lambda self, *a, **k: fake if str(self) == "/proc/cpuinfo"
+                        else real(self, *a, **k))
+    monkeypatch.setenv("MKL_CBWR", "COMPATIBLE")
+    info = mod.cpu_info()
+    assert {k: info[k] for k in ("vendor", "family", "model", "stepping", "model_name", "flags")} == {
+        "vendor": "GenuineIntel", "family": "6", "model": "143", "stepping": "8", "model_name": "Some Xeon",
+        "flags": ["sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile"]}
+    assert info["torch_threads"] == torch.get_num_threads() and info["logical_cpus"] == os.cpu_count()
+    assert info["torch"] == torch.__version__ and info["env"]["MKL_CBWR"] == "COMPATIBLE"
+    assert info["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    if torch.backends.mkl.is_available():
+        assert info["mkl"] and info["mkl"] in torch.__config__.show()
+
+    def no_cpuinfo(self, *a, **k):
+        if str(self) == "/proc/cpuinfo":
+            raise FileNotFoundError(self)
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(mod.Path, "read_text", no_cpuinfo)
+    info = mod.cpu_info()
+    assert "vendor" not in info and info["platform"] and info["processor"] and info["torch_threads"] >= 1
+    json.dumps(info)  # config.json and done.json can hold it
 
 
 @pytest.mark.slow
@@ -211,7 +246,8 @@ def test_resume_reproduces_the_uninterrupted_run(script, tmp_path, monkeypatch):
     # config.json keeps the commit and CPU that began the run and lists the commit, frame and CPU of each resume
     cfg = json.loads(cfg_path.read_text())
     assert cfg["git_commit"] == "0" * 40 and cfg["cpu"] == "another CPU"
-    assert cfg["resumed_at"] == [{"frame": 600, "git_commit": began["git_commit"], "cpu": began["cpu"]}]
+    assert cfg["resumed_at"] == [{"frame": 600, "git_commit": began["git_commit"], "cpu": began["cpu"],
+                                  "cpu_info": began["cpu_info"]}]
     # the run's time adds the first process's share (up to its last checkpoint) to the resumed one's
     assert ckpt["elapsed_s"] > 0 and res["time_s"] == pytest.approx(ckpt["elapsed_s"] + res["time_s_this_process"])
     assert_same_weights(snapshot_weights(tmp_path / "full" / "snapshot_1000.pt"),
