@@ -74,6 +74,22 @@ def test_benchmarks_page_is_generated_from_the_committed_tables():
         assert section in bench.PAGE_SECTIONS
 
 
+def test_bench_records_the_cpu_and_the_page_names_it():
+    """A bench section's `.json` holds the CPU as a run's config.json does (`cpu_info`); the page says which CPU
+    each table ran on, or that its `.json` records none."""
+    import husd_ddpg
+
+    info = bench.machine_info()
+    assert info["cpu"] and info["cpu_info"] == husd_ddpg.cpu_info() and info["threads"] >= 1
+    line = bench.machine_line(info)
+    assert line.startswith("CPU: ") and str(info["cpu_info"].get("torch_cpu_capability")) in line
+    if "vendor" in info["cpu_info"]:
+        assert f"family {info['cpu_info']['family']}, model {info['cpu_info']['model']}" in line
+    old = {"cpu": "x86_64", "threads": 2, "torch": "2.13.0+cpu"}
+    assert bench.machine_line(old) == "CPU: not recorded (this section's `.json` gives only `x86_64`, 2 threads; " \
+                                      "torch 2.13.0+cpu)."
+
+
 @pytest.mark.parametrize("script", ["husd", "cic", "apt", "becl", "moss"])
 def test_each_script_points_to_its_page(script):
     first = (ROOT / f"{script}_ddpg.py").read_text().splitlines()[0]
