@@ -218,12 +218,17 @@ def test_runs_and_their_cost_cover_every_finished_run(tmp_path):
     """runs.json lists every run with a done.json (pretraining too, and runs the report leaves out), grouped by
     stage, domain and method with minute ranges and hour totals recomputed here from the inputs."""
     minutes = {}
+    zen3 = {"vendor": "AuthenticAMD", "family": "25", "model": "1", "stepping": "1", "model_name": "AMD EPYC"}
+    xeon = {"vendor": "GenuineIntel", "family": "6", "model": "143", "stepping": "8", "model_name": "Some Xeon"}
+    cpus = [{"cpu": "AMD EPYC", "cpu_info": zen3}, {"cpu": "AMD EPYC"}, {},  # the last: made before either field
+            {"cpu": "AMD EPYC", "cpu_info": zen3, "resumed_at": [{"frame": 10, "git_commit": "a"},  # no CPU then
+                                                                 {"frame": 20, "cpu": "Some Xeon", "cpu_info": xeon}]}]
     for i, (task, method, seed) in enumerate([("walker_stand", "husd_ddpg_lam1000", 0), ("walker_stand", "ddpg", 0),
                                               ("walker_run", "ddpg", 0), ("quadruped_stand", "ddpg", 1)]):
         run(tmp_path, method, task, seed, 0.5, lam=1000.0 if method.startswith("husd") else None)
         d = tmp_path / "finetune" / task / method / f"seed{seed}"
         minutes[str(d.relative_to(tmp_path))] = 10.0 + 7 * i
-        cfg = json.loads((d / "config.json").read_text()) | {"git_commit": f"{i}" * 40}
+        cfg = json.loads((d / "config.json").read_text()) | {"git_commit": f"{i}" * 40} | cpus[i]
         (d / "config.json").write_text(json.dumps(cfg))
         (d / "done.json").write_text(json.dumps({"frames": 1000, "time_s": 60 * minutes[str(d.relative_to(tmp_path))]}))
     pre = pretrain_run(tmp_path, "husd_ddpg_lam1000", "walker", 0, 1000.0, [0.5] * 3, [0.5] * 3)
@@ -247,6 +252,14 @@ def test_runs_and_their_cost_cover_every_finished_run(tmp_path):
     assert saved["groups"][2]["commits"] == ["1111111", "2222222"]
     text = (tmp_path / "out" / "runs.md").read_text()
     assert "| finetune | walker | DDPG, no pretraining | 2 | walker_run, walker_stand | 0 | 17-24 | 0.7 |" in text
+    # the CPU column: cpu_info's kind, else the cpu model name, else "not recorded"; a resume elsewhere adds its own
+    assert saved["groups"][2]["cpus"] == ["AMD EPYC", "not recorded"]
+    assert "| 1111111, 2222222 | AMD EPYC; not recorded |" in text
+    assert "| finetune/walker_stand/husd_ddpg_lam1000/seed0 | HUSD (λ=1000) | 0000000 | 10 | AMD EPYC (AuthenticAMD " \
+           "25/1/1) |" in text
+    assert "| finetune/walker_run/ddpg/seed0 | DDPG, no pretraining | 2222222 | 24 | not recorded |" in text
+    assert "| 31 | AMD EPYC (AuthenticAMD 25/1/1) then Some Xeon (GenuineIntel 6/143/8) |" in text
+    assert "| pretrain/walker/husd_ddpg_lam1000/seed0 | HUSD (λ=1000) |  | 60 | not recorded |" in text
     assert "[runs.md](runs.md)" in (tmp_path / "out" / "report.md").read_text()
 
 
@@ -298,3 +311,15 @@ def test_a_one_seed_side_has_no_standard_error_and_the_json_stays_json(tmp_path)
     assert c["final"]["verdict"] == "cannot tell"
     cell = "+0.525 (a side with one seed: no SE)"
     assert f"| CIC vs DDPG, no pretraining | {cell} | {cell} |" in (out / "report.md").read_text()
+
+
+def test_cpu_kind_names_a_run_s_cpu_from_what_its_config_holds():
+    import husd_ddpg
+
+    info = husd_ddpg.cpu_info()
+    kind = urlb_report.cpu_kind("AMD EPYC", info)
+    if "vendor" in info:  # Linux
+        assert kind == f"{info['model_name']} ({info['vendor']} {info['family']}/{info['model']}/{info['stepping']})"
+    assert urlb_report.cpu_kind(None, {"platform": "macOS-14-arm64", "processor": "arm"}) == "arm"
+    assert urlb_report.cpu_kind("AMD EPYC", None) == "AMD EPYC"
+    assert urlb_report.cpu_kind(None, None) == urlb_report.NO_CPU == "not recorded"
