@@ -141,6 +141,27 @@ def test_fingerprints_agree_with_the_reference_and_the_readme():
     assert module.table(lines) in (REPRO / "README.md").read_text()
 
 
+def test_other_cpus_fingerprints_are_as_the_readme_says():
+    """Each fingerprints_family<N>.jsonl: the fingerprints of another CPU kind than the reference's, named in
+    README.md's "CPUs checked"; where the test passes there, its `switch` lines end with the reference's
+    switch weights and evaluations."""
+    _, ref = fingerprints()
+    ref_switch = {r["weights"] for r in ref if r["name"] == "switch"}
+    readme = (REPRO / "README.md").read_text()
+    checked = readme.split("## CPUs checked", 1)[1]
+    others = sorted(REPRO.glob("fingerprints_family*.jsonl"))
+    assert others
+    for path in others:
+        lines = [json.loads(ln) for ln in path.read_text().splitlines()]
+        family = path.stem.removeprefix("fingerprints_family")
+        assert lines and all(f"family/model/stepping {family}/" in r["cpu"] for r in lines), path.name
+        assert all(r["cpu"] != ref[0]["cpu"] for r in lines) and path.name in checked
+        assert f"family {family}," in checked
+        switch = [r for r in lines if r["name"] == "switch"]
+        assert {r["weights"] for r in switch} == ref_switch, path.name
+        assert {r["eval"][-1] for r in switch} == {f"{FRAMES},{','.join(rows(REF / 'eval.csv')[FRAMES])}"}
+
+
 @pytest.mark.slow
 def test_reference_run_reproduces_exactly_with_the_switch(tmp_path):
     """Rerun the reference's first FRAMES frames with its switch: every evaluation so far matches to the last
