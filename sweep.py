@@ -82,7 +82,7 @@ class Args:
     cpus_per_job: int = 8
     """SLURM CPUs per run"""
     mem_gb: float = 32.0
-    """SLURM memory per run (the 1M-transition buffer of a quadruped run takes ~2 GB)"""
+    """SLURM memory per run (the 1M-transition replay arrays of a quadruped run come to ~0.63 GB)"""
     time_min: int = 24 * 60
     """SLURM time limit per run in minutes (a resubmitted sweep resumes runs that hit it)"""
     dry_run: bool = False

@@ -8,8 +8,7 @@ resampled with replacement within each task, independently of the other method's
 `StratifiedIndependentBootstrap`, percentile intervals). The rule (RULE) turns the two intervals into
 "ahead", "behind" or "cannot tell".
 
-rliable runs one Python call per replication (about 25 s for 50,000 replications of an IQM difference, 3
-minutes for the probability of improvement); here the replications are drawn at once and the statistics
+rliable runs one Python call per replication; here the replications are drawn at once and the statistics
 computed on all of them together. When the two methods have the same number of runs, the draws are
 rliable's own (numpy's legacy global generator seeded with `seed`, the indices in the order rliable takes
 them), so the intervals are rliable's to the last digit; otherwise the resampling is the same but the
