@@ -6,7 +6,7 @@ Where APT lives (the rest is the DDPG core every script shares; without skills, 
 empty vectors):
 - `ICM` and `icm_loss`: URLB's ICM model, whose trunk is the entropy's space;
 - `Agent.update_representation`, `Agent.intrinsic_reward`: one ICM step, then r = r_entropy on the trunk of s;
-- `mmd.particle_entropy_reward` (mmd.py:415-442): the kNN entropy (without normalisation).
+- `mmd.particle_entropy_reward` (mmd.py:429-456): the kNN entropy (without normalisation).
 
 Read top to bottom: Args, the networks, the agent (this algorithm's steps first, then URLB's DDPG update),
 replay and skills, the loop (`main`), evaluation. Below the PLUMBING line (flag checks, run folders,

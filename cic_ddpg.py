@@ -5,8 +5,8 @@ reward on a CPC-trained representation, finetuning with skill selection, evaluat
 Where CIC lives (the rest is the DDPG core every script shares):
 - `CIC` and `cpc_loss`: the representation g = state_net and its contrastive loss between skills and transitions;
 - `Agent.update_representation`, `Agent.intrinsic_reward`: one CPC step, then r = r_entropy on g(s');
-- `mmd.particle_entropy_reward` (mmd.py:415-442) and `mmd.RunningMeanStd`
-  (mmd.py:380-412): the kNN entropy and the running statistics that normalise it.
+- `mmd.particle_entropy_reward` (mmd.py:429-456) and `mmd.RunningMeanStd`
+  (mmd.py:394-426): the kNN entropy and the running statistics that normalise it.
 
 Read top to bottom: Args, the networks, the agent (this algorithm's steps first, then URLB's DDPG update),
 replay and skills, the loop (`main`), evaluation. Below the PLUMBING line (flag checks, run folders,

@@ -4,9 +4,9 @@ r = r_entropy + lambda * r_mmd, finetuning with skill selection, evaluation. One
 
 Where HUSD lives (the rest is CIC's script: `diff cic_ddpg.py husd_ddpg.py` shows HUSD's lines and little else):
 - `Agent.intrinsic_reward`: r = r_entropy + lambda * r_mmd, the default MMD path first, the ablations after it;
-- `mmd.skill_mmd_reward` (mmd.py:296-336): the per-sample MMD reward, with its plain-loop form (the paper's
-  estimator; `mmd.skill_hsic_reward`, mmd.py:339-374, is `--mmd-estimator hsic`);
-  `mmd.particle_entropy_reward` (mmd.py:415-442): CIC's entropy term r_entropy;
+- `mmd.skill_mmd_reward` (mmd.py:304-344): the per-sample MMD reward, with its plain-loop form (the paper's
+  estimator; `mmd.skill_hsic_reward`, mmd.py:347-388, is `--mmd-estimator hsic`);
+  `mmd.particle_entropy_reward` (mmd.py:429-456): CIC's entropy term r_entropy;
 - `Args` under "HUSD's disentanglement reward", `raw_skill_scale` and `resolve_algorithm`: its flags and checks.
 
 Read top to bottom: Args, the networks, the agent (this algorithm's steps first, then URLB's DDPG update),

@@ -7,7 +7,7 @@ Where MOSS lives (the rest is CIC's script: `diff cic_ddpg.py moss_ddpg.py` show
 - `sample_skill`, `part_steps`, `is_control`, `skill_for_step`, `control_rows`: the half skill layout and the
   explore and control parts of an episode;
 - `Agent.intrinsic_reward`: +r_entropy on explore rows, -r_entropy on control rows, computed before the CPC step
-  (`Agent.representation_and_reward`); `mmd.particle_entropy_reward` (mmd.py:415-442) with
+  (`Agent.representation_and_reward`); `mmd.particle_entropy_reward` (mmd.py:429-456) with
   minus_mean.
 
 Read top to bottom: Args, the networks, the agent (this algorithm's steps first, then URLB's DDPG update),
