@@ -173,7 +173,8 @@ CLAIMS = (
           "Sec. 4.2.2, Table 4", ALL, tasks_of="HUSD (λ=1000) vs CIC", of=(11, 12)),
     Claim('"HUSD consistently surpasses CIC across 11/12 tasks"', "Sec. 4.2.2, Table 4", untested=FULL,
           readme='URLB: "surpasses CIC across 11/12 tasks" (Table 4)'),
-    Claim("pretrained skills help finetuning (URLB's premise: HUSD above the from-scratch control): walker",
+    Claim('pretrained skills "can be later utilised during finetuning" (URLB\'s premise: HUSD above the '
+          "from-scratch control): walker",
           "Sec. 4.2, Fig. 5", WALKER, ("HUSD (λ=1000) vs DDPG, no pretraining",)),
     Claim("pretrained skills help finetuning: quadruped", "Sec. 4.2, Fig. 5", QUADRUPED,
           ("HUSD (λ=1000) vs DDPG, no pretraining",)),
