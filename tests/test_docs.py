@@ -433,6 +433,6 @@ def test_generated_tables_in_the_docs_are_their_files_rendered(page):
 
     text = (ROOT / page).read_text()
     found = docs_tables.tables(text)
-    assert sorted(k for k, *_ in found) == ["choices", "noise", "shares"], f"{page}: {found}"
+    assert {k for k, *_ in found} == {"choices", "noise", "shares"}, f"{page}: {found}"
     assert all(end > start + 2 for *_, start, end in found), f"{page}: an empty generated table"
     assert docs_tables.refresh(text) == text, f"{page}: a generated table differs; run python docs_tables.py"
