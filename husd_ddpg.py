@@ -834,6 +834,8 @@ def replay_capacity(args: Args) -> int:
 URLB_LAMBDA: dict[tuple[str, str], float] = {
     ("walker", "incomplete"): 1000.0,
     ("quadruped", "incomplete"): 100.0,
+    ("walker", "hsic"): 1000.0,
+    ("quadruped", "hsic"): 1000.0,
 }
 """HUSD's URLB lambda per (domain, --mmd-estimator): the rule's choice from each domain's pilot
 (results/urlb_pilot/mmd_share.json, "choices"; tests/test_urlb_mmd.py ties the two). A domain without a pilot

@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import run
 
 import mmd_noise
 
@@ -39,19 +40,24 @@ def test_a_pool_too_small_for_the_batch_is_refused():
 
 
 @pytest.mark.slow
-def test_the_tool_end_to_end_on_a_tiny_husd_snapshot(walker_snapshots, tmp_path):
-    snap = walker_snapshots["husd_ddpg"]
-    rows = mmd_noise.main(mmd_noise.Args(snapshots=[str(snap)], out=str(tmp_path), batches=3, permutations=4,
-                                         pool_episodes=6, buffer_frames=5000))
-    data = json.loads((tmp_path / "noise.json").read_text())
-    assert data["runs"] == json.loads(json.dumps(rows))
+def test_the_tool_end_to_end_on_a_tiny_husd_snapshot(tmp_path):
+    run("husd_ddpg", tmp_path / "run", env_id="square_a", num_train_frames=600, num_eval_trajectories=2)
+    snap = tmp_path / "run" / "snapshot_600.pt"
+    out = tmp_path / "out"
+    rows = mmd_noise.main(mmd_noise.Args(snapshots=[str(snap)], out=str(out), batches=3, permutations=4,
+                                         pool_episodes=60, buffer_frames=600))
+    data = json.loads((out / "noise.json").read_text())
+    assert data["runs"] == json.loads(json.dumps(rows)) and data["summary"] == mmd_noise.summarise(data["runs"])
     (r,) = rows
-    assert r["domain"] == "walker" and r["frame"] == 1000 and r["buffer_frames"] == 5000
+    assert r["domain"] == "square_a" and r["frame"] == 600 and r["buffer_frames"] == 600
     inc, hs = r["estimators"]["incomplete"], r["estimators"]["hsic"]
     assert 0 <= inc["zprime_share"] <= 1 and -1 <= inc["reliability_zprime"] <= 1
     assert hs["reliability_zprime"] == 1.0 and inc["std"] > 0 and hs["std"] > 0
-    md = (tmp_path / "noise.md").read_text()
-    assert (f"`python mmd_noise.py --out {tmp_path} --batches 3 --permutations 4 --pool-episodes 6 "
-            f"--buffer-frames 5000 --snapshots {snap}`") in md and "| husd_ddpg seed" in md
+    md = (out / "noise.md").read_text()
+    assert (f"`python mmd_noise.py --out {out} --batches 3 --permutations 4 --pool-episodes 60 "
+            f"--buffer-frames 600 --snapshots {snap}`") in md and "| husd_ddpg | square_a |" in md
+    (out / "noise.md").unlink()
+    mmd_noise.main(mmd_noise.Args(out=str(out), render=True))  # measures nothing, writes the same page
+    assert (out / "noise.md").read_text() == md
     with pytest.raises(ValueError, match="--batches"):
         mmd_noise.main(mmd_noise.Args(snapshots=[str(snap)], out=str(tmp_path / "x"), batches=1))
