@@ -120,6 +120,8 @@ class Args:
     """seed of the bootstrap"""
     expert_table: Literal["husd", "urlb"] = "husd"
     """expert scores for normalisation: the HUSD paper's Table 4 row or URLB's (walker_flip 799)"""
+    methods: tuple[str, ...] = ()
+    """keep only these exp_names (e.g. ddpg, husd_ddpg_lam1000; default: every method found)"""
     allow_missing: bool = False
     """report a study in progress: drop, per method, the seeds that lack a task, and leave out a method with
     no seed finished on every task, instead of stopping (the report lists what it dropped)"""
@@ -856,6 +858,8 @@ def command(a: Args) -> str:
         parts += ["--labels", *(f'"{x}"' if " " in x else x for x in a.labels)]
     if a.tasks:
         parts += ["--tasks", *a.tasks]
+    if a.methods:
+        parts += ["--methods", *a.methods]
     parts += ["--out", a.out]
     d = Args()
     parts += [f"--{k.replace('_', '-')} {getattr(a, k)}" for k in ("reps", "seed", "expert_table", "random_returns")
@@ -888,6 +892,8 @@ def main(a: Args) -> dict:
         unfinished += u
     if a.tasks:
         results = [r for r in results if r.task in a.tasks]
+    if a.methods:
+        results = [r for r in results if r.method.partition(" (")[0] in a.methods]
     domains = [d for d in urlb_env.DOMAINS if any(urlb_env.domain_of(r.task) == d for r in results)]
     out = Path(a.out)
     write_costs(list(map(Path, roots(a))), out, command(a))
