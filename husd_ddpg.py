@@ -862,13 +862,13 @@ def resolve_algorithm(args: Args) -> None:
         raise ValueError(f"--knn-k must be below --batch-size ({args.batch_size}), got {args.knn_k}")
     if not all(b > 0 and math.isfinite(b) for b in args.mmd_bandwidths) or not args.mmd_bandwidths:
         raise ValueError(f"--mmd-bandwidths must be positive and finite, got {args.mmd_bandwidths}")
-    if args.mmd_lambda is None:  # the maze's value, and URLB's from the pilots (URLB_LAMBDA)
-        domain = args.env_id.split("_", 1)[0] if big else ""  # walker, quadruped, jaco (env_id is canonical)
-        lam = URLB_LAMBDA.get((domain, args.mmd_estimator), URLB_LAMBDA.get(("walker", args.mmd_estimator)))
-        if big and lam is None:
-            raise ValueError(f"--mmd-estimator {args.mmd_estimator} has no piloted lambda on URLB (URLB_LAMBDA); "
-                             "pass --mmd-lambda")
-        args.mmd_lambda = lam if big else 15.0
+    if args.mmd_lambda is None and not big:  # the maze's value
+        args.mmd_lambda = 15.0
+    elif args.mmd_lambda is None:  # URLB's, from the pilots (URLB_LAMBDA); env_id is canonical: domain_task
+        domain, est = args.env_id.split("_", 1)[0], args.mmd_estimator
+        args.mmd_lambda = URLB_LAMBDA.get((domain, est), URLB_LAMBDA.get(("walker", est)))
+        if args.mmd_lambda is None:
+            raise ValueError(f"--mmd-estimator {est} has no piloted lambda on URLB (URLB_LAMBDA); pass --mmd-lambda")
     if args.mmd_lambda < 0 or not math.isfinite(args.mmd_lambda):
         raise ValueError(f"--mmd-lambda must be finite and >= 0, got {args.mmd_lambda}")
     if not (args.intrinsic_reward_scale > 0 and math.isfinite(args.intrinsic_reward_scale)):

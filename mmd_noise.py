@@ -126,13 +126,11 @@ def draw_rows(pool: dict, buffer_frames: int, B: int,
             real_of[e] = perm[k]
             used.setdefault(perm[k], set()).update(seg_in_ep[v_ep == e].tolist())
     ep = np.empty(B, dtype=np.int64)
-    for i in range(B):
-        if v_ep[i] in real_of:
-            ep[i] = real_of[v_ep[i]]
     # beyond the pool: each (virtual episode, segment) goes to a rollout episode whose segment is still free
     spill = {}
     for i in range(B):
         if v_ep[i] in real_of:
+            ep[i] = real_of[v_ep[i]]
             continue
         key = (v_ep[i], seg_in_ep[i])
         if key not in spill:
