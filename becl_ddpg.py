@@ -1043,7 +1043,7 @@ class RunLog:
     def close(self) -> None:
         self.write_scalars()
         self.writer.close()
-        if self.track:  # ends the W&B run with this one (a process may run several: tests, bench.py, sweep's debug)
+        if self.track:  # ends the W&B run with this one (a process may run several: tests, the bench, sweep's debug)
             import wandb
 
             wandb.finish()

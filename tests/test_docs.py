@@ -9,11 +9,8 @@ from pathlib import Path
 
 import pytest
 
-import bench
-import maze_report
 import urlb_env
-import urlb_report
-import verdicts
+from tools import bench, maze_report, urlb_report, verdicts
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -132,8 +129,8 @@ def verdict_tables(text: str) -> list[tuple[str, list[dict[str, str]], tuple[int
 
 
 def report_cells(path: Path) -> dict[str, dict[str, str]]:
-    """{comparison name: its cells} of a report's JSON: comparisons.json (urlb_report.py) or summary.json
-    (maze_report.py), formatted as the report's own table formats them; comparisons.json's per-task verdicts too,
+    """{comparison name: its cells} of a report's JSON: comparisons.json (tools/urlb_report.py) or summary.json
+    (tools/maze_report.py), formatted as the report's own table formats them; comparisons.json's per-task verdicts too,
     as "A vs B on TASK"."""
     comps = json.loads(path.read_text())["comparisons"]
     if path.name != "comparisons.json":
@@ -429,10 +426,10 @@ def test_urlb_reduced_paper_order_table_is_the_reports():
 def test_generated_tables_in_the_docs_are_their_files_rendered(page):
     """Every table under a `<!-- KIND: FILE -->` marker is, line for line, what its tool renders from FILE (the
     noise summary, the pilot's shares, the rule's choices), and the page has each kind once."""
-    import docs_tables
+    from tools import docs_tables
 
     text = (ROOT / page).read_text()
     found = docs_tables.tables(text)
     assert {k for k, *_ in found} == {"choices", "noise", "shares"}, f"{page}: {found}"
     assert all(end > start + 2 for *_, start, end in found), f"{page}: an empty generated table"
-    assert docs_tables.refresh(text) == text, f"{page}: a generated table differs; run python docs_tables.py"
+    assert docs_tables.refresh(text) == text, f"{page}: a generated table differs; run python -m tools.docs_tables"

@@ -22,8 +22,8 @@ from conftest import (
     sweep_flags,
 )
 
-import maze_report
 import urlb_env
+from tools import maze_report
 
 ROOT = Path(__file__).resolve().parents[1]
 FT = {"env_id": "walker_stand", "mode": "finetune", "num_eval_episodes": 1, "buffer_size": 8000}
@@ -359,7 +359,7 @@ def test_impossible_allocation_is_a_one_line_error(flags, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("script", ["husd_ddpg", "apt_ddpg", "moss_ddpg", "becl_ddpg"])
 def test_skill_pictures_from_a_snapshot(script, walker_snapshots, tmp_path):
-    import urlb_skills
+    from tools import urlb_skills
 
     if not rendering_works():
         pytest.skip("no offscreen OpenGL here (urlb_env.RenderingUnavailable)")

@@ -1,4 +1,4 @@
-"""maze_report.py: the metrics against brute force, the report end to end, skip / resume / failure of the
+"""tools/maze_report.py: the metrics against brute force, the report end to end, skip / resume / failure of the
 launcher, adoption and locks."""
 
 import functools
@@ -13,7 +13,7 @@ from scipy.special import logsumexp
 
 import husd_ddpg
 import maze_env
-import maze_report
+from tools import maze_report
 
 
 @pytest.fixture(autouse=True, scope="module")

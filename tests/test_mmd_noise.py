@@ -1,4 +1,4 @@
-"""mmd_noise.py: the replay emulation against the buffer it stands for, and the tool end to end on a tiny
+"""tools/mmd_noise.py: the replay emulation against the buffer it stands for, and the tool end to end on a tiny
 snapshot."""
 
 import json
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import run
 
-import mmd_noise
+from tools import mmd_noise
 
 
 def pool(episodes=60, T=100, seg=10):
@@ -54,7 +54,7 @@ def test_the_tool_end_to_end_on_a_tiny_husd_snapshot(tmp_path):
     assert 0 <= inc["zprime_share"] <= 1 and -1 <= inc["reliability_zprime"] <= 1
     assert hs["reliability_zprime"] == 1.0 and inc["std"] > 0 and hs["std"] > 0
     md = (out / "noise.md").read_text()
-    assert (f"`python mmd_noise.py --out {out} --batches 3 --permutations 4 --pool-episodes 60 "
+    assert (f"`python -m tools.mmd_noise --out {out} --batches 3 --permutations 4 --pool-episodes 60 "
             f"--buffer-frames 600 --snapshots {snap}`") in md and "| husd_ddpg | square_a |" in md
     (out / "noise.md").unlink()
     mmd_noise.main(mmd_noise.Args(out=str(out), render=True))  # measures nothing, writes the same page

@@ -1,4 +1,4 @@
-"""sweep.py: the grid, skipping, dependencies, locks, a tiny sweep through submitit and its report."""
+"""tools/sweep.py: the grid, skipping, dependencies, locks, a tiny sweep through submitit and its report."""
 
 import os
 import subprocess
@@ -6,8 +6,7 @@ from pathlib import Path
 
 import pytest
 
-import sweep
-import urlb_report
+from tools import sweep, urlb_report
 
 
 def test_sweep_grid_dependencies_and_skipping(tmp_path):
@@ -61,7 +60,7 @@ def test_tiny_sweep_through_submitit_then_report(tmp_path):
     urlb_report aggregates and draws the curves, per-task and aggregate figures; urlb_skills pictures a snapshot
     (where OpenGL works)."""
     import urlb_env
-    import urlb_skills
+    from tools import urlb_skills
 
     tiny = ("--hidden-dim 16 --batch-size 32 --num-seed-frames 100 --eval-every-frames 150 "
             "--num-eval-episodes 1 --buffer-size 2000 --num-sweep-skills 2 --sweep-steps-per-skill 50")
@@ -125,7 +124,7 @@ def test_sweep_leaves_a_run_another_launcher_holds(tmp_path):
     process is taken over, and released when the command ends."""
     import sys
 
-    import runlock
+    from tools import runlock
 
     a = sweep.Args(scripts=("apt_ddpg.py",), domains=("walker",), tasks=("walker_run",), seeds=(0,),
                    pretrain_frames=300, finetune_frames=300, runs_dir=str(tmp_path / "runs"), launcher="debug")
@@ -151,7 +150,7 @@ def test_sweep_leaves_a_run_another_launcher_holds(tmp_path):
 
 
 def test_sweep_slurm_submission_chains_dependencies(tmp_path, monkeypatch):
-    """Without a cluster: a stand-in executor records what sweep.py asks SLURM for."""
+    """Without a cluster: a stand-in executor records what tools/sweep.py asks SLURM for."""
     calls = []
 
     class FakeExecutor:

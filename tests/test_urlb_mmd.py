@@ -1,9 +1,10 @@
-"""urlb_mmd.py (the MMD term's share of HUSD's reward, from scalars.csv) against a hand computation, its
-copy of TensorBoard events into scalars.csv, and sweep.py's --exp-name-suffix (a setting as its own row)."""
+"""tools/urlb_mmd.py (the MMD term's share of HUSD's reward, from scalars.csv) against a hand computation, its
+copy of TensorBoard events into scalars.csv, and tools/sweep.py's --exp-name-suffix (a setting as its own row)."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -11,8 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import sweep
-import urlb_mmd
+from tools import sweep, urlb_mmd
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -121,7 +121,7 @@ def test_sweep_rejects_a_bad_row_name(tmp_path, bad, match):
 
 
 def test_skills_picture_finds_the_script_of_a_suffixed_row():
-    import urlb_skills
+    from tools import urlb_skills
 
     assert urlb_skills.script_of("husd_ddpg_lam100") == "husd_ddpg" and urlb_skills.script_of("cic_ddpg") == "cic_ddpg"
     with pytest.raises(ValueError, match="names none of the scripts"):
@@ -228,8 +228,8 @@ def test_collect_never_overwrites_a_different_committed_run(tmp_path):
         urlb_mmd.collect_runs(src, results)
     assert {p: p.read_bytes() for p in results.rglob("*") if p.is_file()} == before
     assert not (results / "pretrain" / "walker" / "cic_ddpg" / "seed1").exists()
-    out = subprocess.run([sys.executable, str(ROOT / "urlb_mmd.py"), "--collect", str(src), "--into", str(results)],
-                         capture_output=True, text=True, cwd=tmp_path)
+    out = subprocess.run([sys.executable, "-m", "tools.urlb_mmd", "--collect", str(src), "--into", str(results)],
+                         capture_output=True, text=True, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert out.returncode != 0 and out.stderr.strip().count("\n") == 0 and "nothing copied" in out.stderr
 
 

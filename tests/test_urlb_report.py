@@ -1,4 +1,4 @@
-"""urlb_report.py: rliable aggregates against direct formulas, the learning curves, every error path."""
+"""tools/urlb_report.py: rliable aggregates against direct formulas, the learning curves, every error path."""
 
 import json
 from pathlib import Path
@@ -8,7 +8,7 @@ import pytest
 from scipy.stats import trim_mean
 
 import urlb_env
-import urlb_report
+from tools import urlb_report
 
 
 def finetune_run(root: Path, method: str, task: str, seed: int, ret: float, frames=1000, last=None, header=None,
@@ -387,7 +387,7 @@ def test_urlb_random_policy_reference_row_and_its_errors(tmp_path):
 
 
 def test_urlb_default_random_reference_is_the_committed_measurement():
-    committed = json.loads((Path(urlb_report.__file__).parent / urlb_report.RANDOM_RETURNS).read_text())
+    committed = json.loads((Path(urlb_report.__file__).parents[1] / urlb_report.RANDOM_RETURNS).read_text())
     ref = urlb_report.random_reference(urlb_report.Args(), ["walker_stand", "quadruped_stand"])
     assert ref == {t: {k: float(committed[t][k]) for k in ("episodes", "mean", "se")}
                    for t in ("walker_stand", "quadruped_stand")}

@@ -1,4 +1,4 @@
-"""urlb_report.py over HUSD settings, several domains and the MMD share of the pretraining runs."""
+"""tools/urlb_report.py over HUSD settings, several domains and the MMD share of the pretraining runs."""
 
 import json
 from pathlib import Path
@@ -8,7 +8,7 @@ import pytest
 from scipy import stats
 
 import urlb_env
-import urlb_report
+from tools import urlb_report
 
 REPS = 300
 

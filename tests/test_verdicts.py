@@ -1,4 +1,4 @@
-"""verdicts.py: the vectorised bootstrap against rliable itself, the probability of improvement against
+"""tools/verdicts.py: the vectorised bootstrap against rliable itself, the probability of improvement against
 rliable's, the rule on cases whose answer is known."""
 
 import math
@@ -9,7 +9,7 @@ import pytest
 from rliable import library as rly
 from rliable import metrics
 
-import verdicts
+from tools import verdicts
 
 
 def rliable_intervals(a, b, reps, seed):

@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 import mmd  # noqa: E402
 import urlb_env  # noqa: E402
-import urlb_skills  # noqa: E402
+from tools import urlb_skills  # noqa: E402
 
 
 @dataclass

@@ -1,18 +1,18 @@
 """Launch the URLB protocol as a grid of runs on SLURM or on this machine, through submitit.
 
-    python sweep.py --dry-run                                   # print the full protocol's commands
-    python sweep.py --launcher slurm --partition gpu            # 5 methods x 3 domains x 12 seeds, finetuning, control
-    python sweep.py --launcher local --workers 2 --domains walker --seeds 0 1 --pretrain-frames 6000 ...
+    python -m tools.sweep --dry-run                                   # print the full protocol's commands
+    python -m tools.sweep --launcher slurm --partition gpu       # 5 methods x 3 domains x 12 seeds, finetuning, control
+    python -m tools.sweep --launcher local --workers 2 --domains walker --seeds 0 1 --pretrain-frames 6000 ...
 
 The grid: every script x domain x seed pretrains (`runs/urlb/pretrain/<domain>/<exp_name>/seed<k>/`),
 then every script x task x seed finetunes from that run's snapshot
-(`runs/urlb/finetune/<task>/<exp_name>/seed<k>/`, the folders `urlb_report.py` reads), and the
+(`runs/urlb/finetune/<task>/<exp_name>/seed<k>/`, the folders `tools/urlb_report.py` reads), and the
 from-scratch control `ddpg` finetunes every task x seed with no snapshot. A finetuning job
 depends on its pretraining job: on SLURM through `--dependency=afterok`, locally it starts once that job
 has succeeded. A run that is complete (done.json, and for pretraining its final snapshot) is skipped;
 every other one is started with `--resume`, so an interrupted run continues from its checkpoint and the
 same command can be re-submitted after failures or a time limit. Locally, each run holds a lock file
-(`launch.lock`, runlock.py) while it trains: a second sweep over the same runs folder reports such a run
+(`launch.lock`, tools/runlock.py) while it trains: a second sweep over the same runs folder reports such a run
 "busy" and leaves it, and the finetuning runs that wait on it, to the sweep that has it.
 """
 
@@ -29,9 +29,9 @@ from typing import Literal
 import tyro
 
 import urlb_env
-from runlock import LOCK, release_lock, take_lock
+from tools.runlock import LOCK, release_lock, take_lock
 
-ROOT = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
 SCRIPTS = ("husd_ddpg.py", "cic_ddpg.py", "apt_ddpg.py", "becl_ddpg.py", "moss_ddpg.py")
 CONTROL = "ddpg"
 """the from-scratch control: no pretraining job; each task and seed finetunes `CONTROL_SCRIPT --from-scratch`"""

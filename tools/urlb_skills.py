@@ -2,7 +2,7 @@
 frames of 8 skills (APT has none: 8 rollouts of its one policy from random initial states) and one short
 animated GIF of them side by side.
 
-    python urlb_skills.py --snapshot runs/urlb/pretrain/walker/husd_ddpg/seed0/snapshot_2000000.pt \\
+    python -m tools.urlb_skills --snapshot runs/urlb/pretrain/walker/husd_ddpg/seed0/snapshot_2000000.pt \\
         --out results/urlb_reduced
 
 Writes OUT/skills_<domain>_<exp_name>.png (a row per skill, a column per time step) and
@@ -51,7 +51,7 @@ SCRIPTS = ("husd_ddpg", "cic_ddpg", "apt_ddpg", "becl_ddpg", "moss_ddpg")
 
 def script_of(exp_name: str) -> str:
     """The script (module) that trained a row: its exp_name, or the script's name plus a suffix that names a
-    setting (sweep.py --exp-name-suffix: husd_ddpg_lam100 was trained by husd_ddpg.py)."""
+    setting (tools/sweep.py --exp-name-suffix: husd_ddpg_lam100 was trained by husd_ddpg.py)."""
     for stem in SCRIPTS:
         if exp_name == stem or exp_name.startswith(stem + "_"):
             return stem

@@ -1,8 +1,8 @@
 """Aggregate URLB finetuning runs the way the paper does (rliable: IQM, mean, median, optimality gap), and
 compare the methods by one verdict rule.
 
-    python urlb_report.py --runs runs/urlb --out results/urlb
-    python urlb_report.py --runs new/ old/ --labels new old --tasks walker_stand --out compare/   # two versions
+    python -m tools.urlb_report --runs runs/urlb --out results/urlb
+    python -m tools.urlb_report --runs new/ old/ --labels new old --tasks walker_stand --out compare/   # two versions
 
 Reads every finetuning run under --runs (a folder with config.json, mode "finetune", and eval.csv);
 takes each run's final evaluation return (the row at the run's last frame), divides it by the expert
@@ -10,7 +10,7 @@ score of its task, and builds one (seeds x tasks) matrix per method (config's ex
 stratified bootstrap gives 95% intervals of IQM, mean, median and optimality gap (gamma = 1): its draws and
 its intervals to the last digit, all replications computed at once (`verdicts.aggregate_intervals`).
 
-The comparisons (`verdicts.py`): HUSD against every other method and every other method against the
+The comparisons (`tools/verdicts.py`): HUSD against every other method and every other method against the
 control `ddpg` (with --labels: each method of the first folder against the same method of the others), each
 as the IQM difference and the probability of improvement with their stratified-bootstrap intervals, the
 verdict of `verdicts.RULE` with its tail probability (the share of replications on the wrong side of the rule's
@@ -56,8 +56,7 @@ import numpy as np
 import tyro
 
 import urlb_env
-import urlb_mmd
-import verdicts
+from tools import urlb_mmd, verdicts
 
 # The paper's Table 4 (mean +- standard error of the final return over 12 seeds; 2M pretraining frames,
 # 100k finetuning frames). Columns in urlb_env.TASKS order. None: the cell is illegible in our copy of the
@@ -252,7 +251,7 @@ def build_matrices(results: list[RunResult], expert_table: str, allow_missing: b
     if missing and not allow_missing:
         more = " ..." if len(missing) > 20 else ""
         raise ValueError(f"{len(missing)} run(s) missing: {', '.join(missing[:20])}{more}; "
-                         "finish them (sweep.py resumes them) or pass --allow-missing to drop those seeds")
+                         "finish them (tools/sweep.py resumes them) or pass --allow-missing to drop those seeds")
     return score_matrices(results, kept, tasks, expert_table, final_score), kept, tasks, notes
 
 
@@ -298,7 +297,7 @@ def husd_lambdas(results: list[RunResult]) -> dict[str, float]:
     mixed = {m: sorted(v) for m, v in seen.items() if len(v) > 1}
     if mixed:
         raise ValueError(f"runs of one exp_name at different --mmd-lambda: {mixed}; give each setting its own "
-                         "exp_name (sweep.py --exp-name-suffix _lam<value>)")
+                         "exp_name (tools/sweep.py --exp-name-suffix _lam<value>)")
     return {m: next(iter(v)) for m, v in seen.items()}
 
 
@@ -458,7 +457,7 @@ def random_reference(a: Args, tasks: list[str]) -> dict[str, dict]:
         return {}
     path = Path(a.random_returns)
     if not path.is_absolute() and not path.exists():
-        path = Path(__file__).resolve().parent / path
+        path = Path(__file__).resolve().parent.parent / path
     if not path.is_file():
         raise FileNotFoundError(f"--random-returns {a.random_returns}: no such file; allowed: the JSON that "
                                 "results/urlb_random/measure.py writes, or none")
@@ -853,7 +852,7 @@ def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: l
 
 
 def command(a: Args) -> str:
-    parts = ["python urlb_report.py --runs", *roots(a)]
+    parts = ["python -m tools.urlb_report --runs", *roots(a)]
     if a.labels:
         parts += ["--labels", *(f'"{x}"' if " " in x else x for x in a.labels)]
     if a.tasks:

@@ -2,7 +2,7 @@
 
 `take_lock(run_dir)` creates `run_dir/launch.lock` holding this process's id, atomically (O_EXCL); it fails
 while that id names a live process and takes over a lock left by a process that died. Used by
-`maze_report.py --launch` and by `sweep.py`'s local and debug launchers. The process ids are this
+`tools/maze_report.py --launch` and by `tools/sweep.py`'s local and debug launchers. The process ids are this
 machine's: on a cluster, where jobs of one sweep run on different nodes, SLURM's own bookkeeping applies.
 """
 

@@ -1,4 +1,5 @@
-"""The one verdict rule of the study reports (`urlb_report.py`, `maze_report.py`): A against B from their runs.
+"""The one verdict rule of the study reports (`tools/urlb_report.py`, `tools/maze_report.py`): A against B from
+their runs.
 
     comparison = compare(a, b, reps=50_000, seed=0)      # a, b: (runs, tasks) scores, higher is better
 

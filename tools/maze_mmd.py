@@ -1,7 +1,7 @@
 """Does HUSD's MMD rank the maze's skill sets as mutual information does? An analysis of the committed runs.
 
-    python maze_mmd.py                          # every run under results/maze -> results/maze/mmd_vs_mi.*
-    python maze_mmd.py --runs DIR --out DIR     # the runs under DIR/<maze>/<method>/seed<k>/ instead
+    python -m tools.maze_mmd                          # every run under results/maze -> results/maze/mmd_vs_mi.*
+    python -m tools.maze_mmd --runs DIR --out DIR     # the runs under DIR/<maze>/<method>/seed<k>/ instead
 
 No training. For every run's sampled trajectories (`trajectories.npz`, K skills x M trajectories of T steps):
 
@@ -47,10 +47,10 @@ from scipy.stats import rankdata
 
 import husd_ddpg
 import maze_env
-import maze_report
 import mmd
+from tools import maze_report
 
-ROOT = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
 RUNS = ROOT / "results" / "maze"
 BANDWIDTHS = tuple(husd_ddpg.Args.mmd_bandwidths)  # the script's defaults: paper Table 3, 5 in [0.1, 1]
 HUSD_R = min(husd_ddpg.Args.mmd_r, maze_report.STUDY_BATCH // 2 - 1)
@@ -295,7 +295,7 @@ def command(src: Path) -> str:
         same = src.resolve() == RUNS.resolve()
     except OSError:
         same = False
-    return "python maze_mmd.py" if same else f"python maze_mmd.py --runs {src}"
+    return "python -m tools.maze_mmd" if same else f"python -m tools.maze_mmd --runs {src}"
 
 
 def settings() -> dict:

@@ -1,7 +1,7 @@
 """How much of HUSD's per-sample MMD reward is signal: the estimator's noise measured on the batches a
 pretraining run sees, from its snapshot, with no training.
 
-    python mmd_noise.py --out results/mmd_noise \\
+    python -m tools.mmd_noise --out results/mmd_noise \\
         --snapshots results/urlb_reduced/pretrain/quadruped/husd_ddpg_lam1000/seed*/snapshot_250000.pt
 
 For each snapshot (any script's: HUSD's, or CIC's as the lambda = 0 reference) it rolls out the snapshot's
@@ -46,7 +46,7 @@ import tyro
 
 import husd_ddpg
 import mmd
-import urlb_skills
+from tools import urlb_skills
 
 
 @dataclass
@@ -327,7 +327,7 @@ def command(a: Args) -> str:
     opts = [f"--{f.name.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
             for f in dataclasses.fields(Args) if f.name not in ("snapshots", "render")
             and (v := getattr(a, f.name)) != getattr(default, f.name)]
-    return " ".join(["python mmd_noise.py", *opts, "--snapshots", *a.snapshots])
+    return " ".join(["python -m tools.mmd_noise", *opts, "--snapshots", *a.snapshots])
 
 
 def markdown(rows: list[dict], a: Args) -> str:

@@ -1,4 +1,4 @@
-"""Rewrite the docs' generated tables from the files they come from: `python docs_tables.py`.
+"""Rewrite the docs' generated tables from the files they come from: `python -m tools.docs_tables`.
 
 A table in a docs page that a tool renders from a committed JSON file sits under a marker line
 `<!-- KIND: FILE -->`, a blank line, then the table. This command re-renders every such table of the pages
@@ -16,14 +16,13 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent
+ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
 PAGES = ("docs/urlb.md",)
 MARKER = re.compile(r"^<!-- (noise|shares|choices): (\S+) -->$")
 
 
 def renderers() -> dict[str, Callable[[dict], list[str]]]:
-    import mmd_noise
-    import urlb_mmd
+    from tools import mmd_noise, urlb_mmd
 
     return {"noise": lambda d: mmd_noise.summary_table(d["summary"]), "shares": urlb_mmd.share_table,
             "choices": urlb_mmd.choice_table}
