@@ -23,7 +23,7 @@ from conftest import (
 )
 
 import urlb_env
-from tools import maze_report
+from tools import maze_study
 
 ROOT = Path(__file__).resolve().parents[1]
 FT = {"env_id": "walker_stand", "mode": "finetune", "num_eval_episodes": 1, "buffer_size": 8000}
@@ -221,7 +221,7 @@ def test_urlb_finetuning_resumes_bit_for_bit(script, walker_snapshots, tmp_path,
 
 
 def scalars_of(csv_text, tags):
-    """The rows of a scalars.csv whose tag is in `tags`, in the order of `tags` (maze_report's order)."""
+    """The rows of a scalars.csv whose tag is in `tags`, in the order of `tags` (maze_study's order)."""
     rows = [line for line in csv_text.splitlines()[1:] if line.split(",")[0] in tags]
     return "\n".join(["tag,step,value", *sorted(rows, key=lambda r: tags.index(r.split(",")[0]))]) + "\n"
 
@@ -249,10 +249,10 @@ def test_urlb_pretraining_resumes_bit_for_bit(script, walker_pretraining, tmp_pa
     for frame in (1000, 1400):
         assert_same_weights(*(snapshot_weights(d / f"snapshot_{frame}.pt") for d in (full_dir, tmp_path / "split")))
     # scalars.csv: what the events hold (the resumed run's events have the steps logged twice), every tag logged
-    tags = list(maze_report.SCALARS)
+    tags = list(maze_study.SCALARS)
     for d in (full_dir, tmp_path / "split"):
         text = (d / "scalars.csv").read_text()
-        assert scalars_of(text, tags) == maze_report.training_scalars(d)
+        assert scalars_of(text, tags) == maze_study.training_scalars(d)
         logged = {line.split(",")[0] for line in text.splitlines()[1:]}
         assert {"losses/critic_loss", "losses/actor_loss", "charts/batch_reward", "charts/episodic_return"} <= logged
         assert "charts/SPS" not in logged and not any(t.startswith("eval/") for t in logged)

@@ -1,5 +1,6 @@
-"""tools/maze_report.py: the metrics against brute force, the report end to end, skip / resume / failure of the
-launcher, adoption and locks."""
+"""The maze study's tools (tools/maze_study.py, maze_metrics.py, maze_figures.py, maze_report.py): the metrics
+against brute force, the report end to end, skip / resume / failure of the launcher, adoption and locks, and the
+command line."""
 
 import functools
 import json
@@ -13,15 +14,17 @@ from scipy.special import logsumexp
 
 import husd_ddpg
 import maze_env
-from tools import maze_report
+from tools import maze_figures, maze_metrics, maze_report, maze_study, runlock
 
 
 @pytest.fixture(autouse=True, scope="module")
 def mmd_of_places_once():
-    """maze_report.mmd_of_places is a seeded Monte Carlo value (batch 32768) that every report recomputes for
+    """maze_metrics.mmd_of_places is a seeded Monte Carlo value (batch 32768) that every report recomputes for
     its table: each (places, spread) is computed once in this module, by the real function."""
+    cached = functools.cache(maze_metrics.mmd_of_places)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(maze_report, "mmd_of_places", functools.cache(maze_report.mmd_of_places))
+        mp.setattr(maze_metrics, "mmd_of_places", cached)
+        mp.setattr(maze_report, "mmd_of_places", cached)  # the name the report's table calls
         yield
 
 
@@ -45,7 +48,7 @@ def test_kde_log_posterior_matches_double_loop():
 
     want = np.array([[log_dens(x, train[k]) for k in range(3)] for x in test])
     want -= logsumexp(want, axis=1, keepdims=True)
-    np.testing.assert_allclose(maze_report.kde_log_posterior(train, test, h), want, atol=1e-10)
+    np.testing.assert_allclose(maze_metrics.kde_log_posterior(train, test, h), want, atol=1e-10)
     # leave-one-out: each training point is scored without itself
     flat = train.reshape(-1, 2)
     want_loo = np.array([[log_dens(x, np.delete(train[k], i % 4, 0) if k == i // 4 else train[k]) for k in range(3)]
@@ -56,17 +59,17 @@ def test_kde_log_posterior_matches_double_loop():
             if k != i // 4:
                 want_loo[i, k] = log_dens(flat[i], train[k]) + math.log(4) - math.log(3)
     want_loo -= logsumexp(want_loo, axis=1, keepdims=True)
-    np.testing.assert_allclose(maze_report.kde_log_posterior(train, flat, h, loo=True), want_loo, atol=1e-10)
+    np.testing.assert_allclose(maze_metrics.kde_log_posterior(train, flat, h, loo=True), want_loo, atol=1e-10)
 
 
 def test_information_bound_separated_and_independent():
     sep = clustered()[:, :, -1]
-    assert maze_report.mutual_information_bound(sep, seed=0) > math.log(10) - 0.1
+    assert maze_metrics.mutual_information_bound(sep, seed=0) > math.log(10) - 0.1
     rng = np.random.default_rng(1)
     same = rng.uniform(0, 3, (10, 20, 2))  # every skill ends anywhere: no information
-    assert abs(maze_report.mutual_information_bound(same, seed=0)) < 0.25
+    assert abs(maze_metrics.mutual_information_bound(same, seed=0)) < 0.25
     with pytest.raises(ValueError, match=">= 4 trajectories"):
-        maze_report.mutual_information_bound(sep[:, :3], seed=0)
+        maze_metrics.mutual_information_bound(sep[:, :3], seed=0)
 
 
 def test_information_bound_survives_an_outlier():
@@ -75,10 +78,10 @@ def test_information_bound_survives_an_outlier():
     K, M = 10, 20
     centres = np.stack([np.arange(K) * 1.0, np.zeros(K)], 1)
     x = np.repeat(centres[:, None], M, 1) + np.random.default_rng(0).normal(0, 0.001, (K, M, 2))
-    a, b = maze_report.split_masks(K, M, 0)
+    a, b = maze_metrics.split_masks(K, M, 0)
     j = int(np.flatnonzero(b[0])[0])  # held out in the first fold
     x[0, j] = centres[1]
-    got = maze_report.mutual_information_bound(x, seed=0)
+    got = maze_metrics.mutual_information_bound(x, seed=0)
     # fold 1: every held-out point scores log(1 - floor + floor / K) except the outlier, log(floor / K).
     # fold 2: the outlier is a training point of skill 0 inside skill 1's cluster, so skill 1's 10 test
     # points get q_kde(1 | x) = 10 / 11 (kernels ~1 at these distances); the rest score the best.
@@ -86,16 +89,16 @@ def test_information_bound_survives_an_outlier():
     n = K * M // 2
     want = math.log(K) + 0.5 * (((n - 1) * best + worst) / n + ((n - 10) * best + 10 * shared) / n)
     assert got == pytest.approx(want, abs=1e-3)
-    assert maze_report.mutual_information_bound(x, seed=0, floor=1e-300) < got - 2  # the outlier dominates
+    assert maze_metrics.mutual_information_bound(x, seed=0, floor=1e-300) < got - 2  # the outlier dominates
     with pytest.raises(ValueError, match="floor"):
-        maze_report.mutual_information_bound(x, seed=0, floor=0)
+        maze_metrics.mutual_information_bound(x, seed=0, floor=0)
 
 
 def test_independence_test_rejects_only_dependence():
-    dep = maze_report.independence_test(clustered()[:, :, -1], "square_a", seed=0)
+    dep = maze_metrics.independence_test(clustered()[:, :, -1], "square_a", seed=0)
     assert dep["mmd_reject"] and dep["mmd_statistic"] > 0.05
     walks = maze_env.random_walk("square_a", 200, 50, seed=3).reshape(10, 20, 51, 2)[:, :, -1]
-    ind = maze_report.independence_test(walks, "square_a", seed=0)
+    ind = maze_metrics.independence_test(walks, "square_a", seed=0)
     assert not ind["mmd_reject"] and abs(ind["mmd_statistic"]) < dep["mmd_statistic"] / 5
 
 
@@ -121,7 +124,7 @@ def test_final_state_modes_match_brute_force_chains():
     which = rng.integers(0, 6, (5, 8))  # K=5 skills, M=8 rollouts: 5 at the skill's own centre, 3 anywhere
     which[:, :5] = rng.integers(0, 6, (5, 1))  # (so that no skill has a tie for its most common place)
     final = centres[which] + rng.normal(0, 0.1, (5, 8, 2))
-    got = maze_report.final_state_modes(final, link=0.3)
+    got = maze_metrics.final_state_modes(final, link=0.3)
     comp = np.array(chain_components(final.reshape(-1, 2).tolist(), 0.3)).reshape(5, 8)
     modes = []
     for row in comp:  # the most common component of each skill
@@ -133,17 +136,17 @@ def test_final_state_modes_match_brute_force_chains():
     tight = np.zeros((10, 20, 2))
     tight[5:] = [3.0, 0.0]
     tight[9, 0] = [0.0, 3.0]
-    got = maze_report.final_state_modes(tight)
+    got = maze_metrics.final_state_modes(tight)
     assert (got["final_modes"], got["mode_purity"]) == (2.0, 199 / 200)
     # skill 9's centroid is (2.85, 0.15): 19 rollouts 0.15 sqrt(2) from it, one 2.85 sqrt(2); the rest 0
     assert got["final_spread"] == pytest.approx(math.sqrt(2) * (19 * 0.15 + 2.85) / 20 / 10)
     spread = clustered(spread=0.0)[:, :, -1]  # one distinct spot per skill
-    assert maze_report.final_state_modes(spread)["final_modes"] >= 9
+    assert maze_metrics.final_state_modes(spread)["final_modes"] >= 9
 
 
 def test_trajectory_metrics_final_coverage_definition():
     tr = clustered(spread=0.0)
-    m = maze_report.trajectory_metrics(tr, "square_a", seed=0)
+    m = maze_metrics.trajectory_metrics(tr, "square_a", seed=0)
     assert m["coverage_final_0.5"] == maze_env.coverage(tr[:, :, -1], "square_a", 0.5)
     assert m["coverage_all_0.1"] == maze_env.coverage(tr, "square_a", 0.1)
     assert m["final_state_accuracy"] == 1.0
@@ -187,16 +190,16 @@ def test_corner_share_definition():
     corner = next(tuple(e) for w in vert for e in w if tuple(e) in ends_h)  # where the two kinds meet
     mid = vert[0].mean(0)  # half a cell from every horizontal wall
     pts = np.array([corner, np.add(corner, [0.01, -0.01]), mid, lay.start, np.add(corner, [0.1, 0.1])])
-    got = [maze_report.corner_share(p[None], "square_a") for p in pts]
+    got = [maze_metrics.corner_share(p[None], "square_a") for p in pts]
     assert got == [1.0, 1.0, 0.0, 0.0, 0.0]
-    assert maze_report.corner_share(pts, "square_a") == pytest.approx(2 / 5)
+    assert maze_metrics.corner_share(pts, "square_a") == pytest.approx(2 / 5)
 
 
 def test_mmd_of_places_matches_enumeration_and_prefers_tight_spots():
     for G in (1, 2, 5, 10):
-        assert maze_report.mmd_of_places(G, 0.0) == pytest.approx(places_mmd_exact(G), abs=2e-3)  # MC sd ~3e-4
-    tight = [maze_report.mmd_of_places(G, 0.03) for G in (1, 2, 4, 10)]
-    spread = [maze_report.mmd_of_places(G, 0.27) for G in (1, 2, 4, 10)]
+        assert maze_metrics.mmd_of_places(G, 0.0) == pytest.approx(places_mmd_exact(G), abs=2e-3)  # MC sd ~3e-4
+    tight = [maze_metrics.mmd_of_places(G, 0.03) for G in (1, 2, 4, 10)]
+    spread = [maze_metrics.mmd_of_places(G, 0.27) for G in (1, 2, 4, 10)]
     assert tight == sorted(tight) and spread == sorted(spread)  # more spots: more MMD
     assert all(t > s for t, s in zip(tight[1:], spread[1:], strict=True))  # tighter spots: more MMD
 
@@ -210,10 +213,10 @@ def test_median_seed_is_the_middle_coverage():
     def m(*covs, seeds=None):
         return {s: {"coverage_all_0.5": c} for s, c in zip(seeds or range(len(covs)), covs, strict=True)}
 
-    assert maze_report.median_seed(m(0.5, 0.9, 0.7)) == 2
-    assert maze_report.median_seed(m(0.1, 0.4, 0.3, 0.2)) == 3  # even count: the lower middle one (0.2)
-    assert maze_report.median_seed(m(0.4, 0.4, seeds=[7, 3])) == 3  # a tie goes to the lower seed
-    assert maze_report.median_seed(m(0.8, seeds=[5])) == 5
+    assert maze_figures.median_seed(m(0.5, 0.9, 0.7)) == 2
+    assert maze_figures.median_seed(m(0.1, 0.4, 0.3, 0.2)) == 3  # even count: the lower middle one (0.2)
+    assert maze_figures.median_seed(m(0.4, 0.4, seeds=[7, 3])) == 3  # a tie goes to the lower seed
+    assert maze_figures.median_seed(m(0.8, seeds=[5])) == 5
 
 
 @pytest.mark.slow
@@ -223,7 +226,7 @@ def test_report_end_to_end(tmp_path):
         write_run(src, "square_a", "husd", s, clustered(seed=s))
         write_run(src, "square_a", "cic", s, maze_env.random_walk("square_a", 200, 50, seed=s).reshape(10, 20, 51, 2))
         write_run(src, "square_a", "husd_lambda100", s, clustered(seed=s + 5))
-    other = maze_report.OTHER_BATCH
+    other = maze_study.OTHER_BATCH
     write_run(src, "square_a", f"cic_batch{other}", 0, clustered(seed=9))
     write_run(src, "square_tree", "husd_30skills", 0, clustered(K=30, layout="square_tree"), frames=2000)
     summary = maze_report.report(src, out)
@@ -237,12 +240,12 @@ def test_report_end_to_end(tmp_path):
     assert "### square_a, 10 skills" in text and "lambda = 15 (husd)" in text and "lambda = 100 " in text
     assert "Reduced budget" in text and "square_tree/husd_30skills" in text
     assert "| 0.27 | " in text.split("### What the MMD term alone prefers")[1]  # the computed table, row by spread
-    head = text.split(f"### Headline: 10 skills, both mazes, batch {maze_report.STUDY_BATCH}")[1].split("###")[0]
+    head = text.split(f"### Headline: 10 skills, both mazes, batch {maze_study.STUDY_BATCH}")[1].split("###")[0]
     husd = agg["square_a/husd"]
     assert (f"| HUSD | 2, - | {husd['coverage_all_0.5'][0]:.2f} ± {husd['coverage_all_0.5'][1]:.2f} | 1.00 ± 0.00 |"
             in head) and "| MOSS | -, - | - |" in head  # seeds per maze; a method without runs shows dashes
     batch = text.split("### Batch size on square_a")[1]
-    study = maze_report.STUDY_BATCH
+    study = maze_study.STUDY_BATCH
     assert f"| cic, batch {study} | 2 |" in batch and f"| cic, batch {other} | 1 |" in batch
     assert f"| husd, batch {study} | 2 |" in batch and f"husd, batch {other}" not in batch
     for f in ("figure_methods.png", "figure_30skills.png", "figure_lambda.png", "figure_methods_seeds.png",
@@ -279,9 +282,9 @@ def test_report_end_to_end(tmp_path):
 @pytest.mark.slow
 def test_runs_from_before_the_core_fix_are_refused_or_marked(tmp_path, monkeypatch):
     drawn = []  # the figures are test_report_end_to_end's; here only that each would be drawn
-    monkeypatch.setattr(maze_report, "figure", lambda panels, ncols, path, caption: drawn.append(path.name))
+    monkeypatch.setattr(maze_figures, "figure", lambda panels, ncols, path, caption: drawn.append(path.name))
     src = tmp_path / "src"
-    before = subprocess.run(["git", "rev-parse", maze_report.CORE_FIX + "~1"], cwd=maze_report.ROOT,
+    before = subprocess.run(["git", "rev-parse", maze_study.CORE_FIX + "~1"], cwd=maze_study.ROOT,
                             capture_output=True, text=True).stdout.strip()
     write_run(src, "square_a", "husd", 0, clustered(seed=0))
     write_run(src, "square_a", "husd", 1, clustered(seed=1), commit=before)
@@ -293,13 +296,14 @@ def test_runs_from_before_the_core_fix_are_refused_or_marked(tmp_path, monkeypat
     assert summary["stale_runs"] == ["square_a/cic/seed0", "square_a/husd/seed1"]
     assert "**Stale: 2 of 3 runs" in (tmp_path / "out" / "tables.md").read_text()
     assert "figure_methods.png" in drawn and "figure_methods_seeds.png" in drawn
-    assert not maze_report.trained_before_core_fix(maze_report.CORE_FIX) and maze_report.trained_before_core_fix(before)
+    assert not maze_metrics.trained_before_core_fix(maze_study.CORE_FIX)
+    assert maze_metrics.trained_before_core_fix(before)
 
 
 def test_runs_at_another_batch_than_their_place_in_the_grid_are_refused(tmp_path):
-    study, other = maze_report.STUDY_BATCH, maze_report.OTHER_BATCH
-    assert maze_report.expected_batch("cic") == study and maze_report.expected_batch(f"cic_batch{other}") == other
-    assert maze_report.expected_batch("husd_lambda100") == study and maze_report.expected_batch("dads") is None
+    study, other = maze_study.STUDY_BATCH, maze_study.OTHER_BATCH
+    assert maze_study.expected_batch("cic") == study and maze_study.expected_batch(f"cic_batch{other}") == other
+    assert maze_study.expected_batch("husd_lambda100") == study and maze_study.expected_batch("dads") is None
     src = tmp_path / "src"
     write_run(src, "square_a", "cic", 0, clustered(seed=0), batch=study)
     write_run(src, "square_a", f"cic_batch{other}", 0, clustered(seed=1), batch=other)
@@ -318,9 +322,9 @@ def test_replace_atomically_keeps_the_old_file_when_a_write_fails(tmp_path):
         raise OSError("disk full")
 
     with pytest.raises(OSError, match="disk full"):
-        maze_report.replace_atomically(path, half_write)
+        maze_study.replace_atomically(path, half_write)
     assert path.read_text() == "old, whole" and sorted(tmp_path.iterdir()) == [path]
-    maze_report.replace_atomically(path, lambda tmp: tmp.write_text("new, whole"))
+    maze_study.replace_atomically(path, lambda tmp: tmp.write_text("new, whole"))
     assert path.read_text() == "new, whole" and sorted(tmp_path.iterdir()) == [path]
 
 
@@ -347,7 +351,7 @@ def test_report_errors(tmp_path, capsys):
 
 
 def test_study_grid():
-    runs = maze_report.study_runs([0, 1, 2])
+    runs = maze_study.study_runs([0, 1, 2])
     # 5 methods x 2 mazes, 6 lambdas (the default, 15, is the husd run), 3 with 30 skills, 5 at the other batch
     assert len(runs) == 3 * (10 + 6 + 3 + 5)
     assert next(r for r in runs if r.method == "moss_30skills").flags == ("--skill-dim", "60")
@@ -356,18 +360,18 @@ def test_study_grid():
     assert ("square_tree", "cic_30skills") in names
     assert [r.seed for r in runs[:24]] == [0] * 24  # seed 0 of every panel first
     assert ("square_tree", "moss") in names and next(r for r in runs if r.method == "moss").script == "moss_ddpg.py"
-    study, other = maze_report.STUDY_BATCH, maze_report.OTHER_BATCH
+    study, other = maze_study.STUDY_BATCH, maze_study.OTHER_BATCH
     assert {study, other} == {128, 256}
-    assert maze_report.SCRIPT_BATCH == husd_ddpg.resolve(husd_ddpg.Args())[0].batch_size  # the maze default
+    assert maze_study.SCRIPT_BATCH == husd_ddpg.resolve(husd_ddpg.Args())[0].batch_size  # the maze default
     assert ("square_a", f"cic_batch{other}") in names
-    flags = {b: () if b == maze_report.SCRIPT_BATCH else ("--batch-size", str(b)) for b in (study, other)}
+    flags = {b: () if b == maze_study.SCRIPT_BATCH else ("--batch-size", str(b)) for b in (study, other)}
     assert next(r for r in runs if r.method == f"cic_batch{other}").flags == flags[other]
     assert next(r for r in runs if r.method == "cic").flags == flags[study]  # every study run at one batch
     assert next(r for r in runs if r.method == "husd_lambda100").flags == ("--mmd-lambda", "100", *flags[study])
-    assert {r.script for r in runs} == set(maze_report.SCRIPTS.values())
+    assert {r.script for r in runs} == set(maze_study.SCRIPTS.values())
     # the large-lambda investigation is launched only when named; its reward scale is 15 / lambda
     assert not any("rescaled" in r.method for r in runs)
-    extra = maze_report.study_runs([0], ("large_lambda",))
+    extra = maze_study.study_runs([0], ("large_lambda",))
     assert [(r.method, r.flags) for r in extra] == [
         ("husd_lambda10000_rescaled", ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015")),
         ("husd_lambda100000_rescaled", ("--mmd-lambda", "100000", "--intrinsic-reward-scale", "0.00015")),
@@ -377,9 +381,9 @@ def test_study_grid():
          ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015", "--batch-size", "256")),
         ("husd_lambda10000_rescaled_noise005",
          ("--mmd-lambda", "10000", "--intrinsic-reward-scale", "0.0015", "--stddev", "0.05"))]
-    cfg = maze_report.resolved_config(extra[2])
+    cfg = maze_study.resolved_config(extra[2])
     assert (cfg["intrinsic_reward_scale"], cfg["mmd_lambda"], cfg["mmd_space"]) == (0.0015, 10000, "raw")
-    assert maze_report.resolved_config(extra[4])["stddev"] == 0.05
+    assert maze_study.resolved_config(extra[4])["stddev"] == 0.05
 
 
 def test_training_scalars_keep_the_last_value_of_a_step_logged_twice(tmp_path):
@@ -391,7 +395,7 @@ def test_training_scalars_keep_the_last_value_of_a_step_logged_twice(tmp_path):
             w.add_scalar("charts/r_mmd", v, step)
             w.add_scalar("charts/not_kept", v, step)
         w.close()
-    rows = maze_report.training_scalars(tmp_path).splitlines()
+    rows = maze_study.training_scalars(tmp_path).splitlines()
     assert rows[0] == "tag,step,value"
     assert rows[1:] == ["charts/r_mmd,1000,0.5", "charts/r_mmd,2000,0.8", "charts/r_mmd,3000,0.9"]
 
@@ -401,17 +405,17 @@ def test_launch_skips_done_runs_and_records_failure(tmp_path):
     runs_dir, out = tmp_path / "runs", tmp_path / "out"
     tiny = ("--num-train-frames", "300", "--num-seed-frames", "100", "--batch-size", "32", "--hidden-dim", "16",
             "--num-eval-trajectories", "4")
-    run = maze_report.Run("square_a", "cic", 0)
-    assert maze_report.launch(run, runs_dir, out, False, tiny) == "done"
+    run = maze_study.Run("square_a", "cic", 0)
+    assert maze_study.launch(run, runs_dir, out, False, tiny) == "done"
     assert (out / "square_a" / "cic" / "seed0" / "trajectories.npz").exists()
-    assert maze_report.launch(run, runs_dir, out, False, tiny) == "skipped"
-    broken = maze_report.Run("square_a", "husd", 0, ("--mmd-lambda", "-1"))
-    assert maze_report.launch(broken, runs_dir, out, False, tiny) == "failed"
+    assert maze_study.launch(run, runs_dir, out, False, tiny) == "skipped"
+    broken = maze_study.Run("square_a", "husd", 0, ("--mmd-lambda", "-1"))
+    assert maze_study.launch(broken, runs_dir, out, False, tiny) == "failed"
     info = json.loads((runs_dir / "square_a" / "husd" / "seed0" / "failed.json").read_text())
     assert info["returncode"] != 0 and any("mmd-lambda" in line for line in info["log_tail"])
-    assert maze_report.launch(broken, runs_dir, out, False, tiny) == "failed"  # not retried by default
-    fixed = maze_report.Run("square_a", "husd", 0)
-    assert maze_report.launch(fixed, runs_dir, out, True, tiny) == "done"
+    assert maze_study.launch(broken, runs_dir, out, False, tiny) == "failed"  # not retried by default
+    fixed = maze_study.Run("square_a", "husd", 0)
+    assert maze_study.launch(fixed, runs_dir, out, True, tiny) == "done"
     assert not (runs_dir / "square_a" / "husd" / "seed0" / "failed.json").exists()
 
 
@@ -420,58 +424,58 @@ def test_adopt_checks_the_settings_before_copying(tmp_path):
     made, runs_dir, out = tmp_path / "made", tmp_path / "runs", tmp_path / "out"
     tiny = ("--num-train-frames", "300", "--num-seed-frames", "100", "--batch-size", "32", "--hidden-dim", "16",
             "--num-eval-trajectories", "4")
-    assert maze_report.launch(maze_report.Run("square_a", "husd", 1, ("--mmd-lambda", "100")), made, out, False,
+    assert maze_study.launch(maze_study.Run("square_a", "husd", 1, ("--mmd-lambda", "100")), made, out, False,
                               tiny) == "done"
     src = made / "square_a" / "husd" / "seed1"
     with pytest.raises(ValueError, match="num_train_frames = 300 there, 125000 here"):
-        maze_report.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out)  # not the study's budget
+        maze_study.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out)  # not the study's budget
     with pytest.raises(ValueError, match="mmd_lambda = 100.0 there, 15.0 here"):
-        maze_report.adopt(src, "square_a/husd/seed1", runs_dir, out, tiny)
+        maze_study.adopt(src, "square_a/husd/seed1", runs_dir, out, tiny)
     with pytest.raises(ValueError, match="not a run of the study"):
-        maze_report.adopt(src, "square_a/husd_lambda7/seed1", runs_dir, out, tiny)
+        maze_study.adopt(src, "square_a/husd_lambda7/seed1", runs_dir, out, tiny)
     assert not runs_dir.exists()  # nothing copied on a mismatch
     cfg = json.loads((src / "config.json").read_text())
     del cfg["intrinsic_reward_scale"]  # as a run made before the flag existed: it reads as the default
     (src / "config.json").write_text(json.dumps(cfg))
-    run = maze_report.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out, tiny)
+    run = maze_study.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out, tiny)
     dest = runs_dir / run.rel
     assert (dest / "done.json").read_text() == (src / "done.json").read_text()
     assert json.loads((dest / "adopted_from.json").read_text())["source"] == str(src.resolve())  # outside the project
-    assert maze_report.project_path(maze_report.ROOT / "runs" / "x") == "runs/x"  # inside: relative
+    assert maze_study.project_path(maze_study.ROOT / "runs" / "x") == "runs/x"  # inside: relative
     assert (out / run.rel / "trajectories.npz").exists()
-    assert maze_report.launch(run, runs_dir, out, False, tiny) == "skipped"  # the launcher takes it as done
+    assert maze_study.launch(run, runs_dir, out, False, tiny) == "skipped"  # the launcher takes it as done
     with pytest.raises(FileExistsError):
-        maze_report.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out, tiny)
+        maze_study.adopt(src, "square_a/husd_lambda100/seed1", runs_dir, out, tiny)
     (src / "done.json").unlink()
     with pytest.raises(FileNotFoundError, match="only a finished run"):
-        maze_report.adopt(src, "square_a/husd_lambda100/seed2", runs_dir, out, tiny)
+        maze_study.adopt(src, "square_a/husd_lambda100/seed2", runs_dir, out, tiny)
 
 
 def test_launch_lock_keeps_two_launchers_apart(tmp_path):
     import os
     import subprocess
     import sys
-    run = maze_report.Run("square_a", "cic", 0)
+    run = maze_study.Run("square_a", "cic", 0)
     run_dir = tmp_path / "runs" / run.rel
     holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
         run_dir.mkdir(parents=True)
         (run_dir / "launch.lock").write_text(f"{holder.pid}\n")  # a live launcher holds the run
-        assert maze_report.launch(run, tmp_path / "runs", tmp_path / "out", False, ("--bad-flag",)) == "busy"
+        assert maze_study.launch(run, tmp_path / "runs", tmp_path / "out", False, ("--bad-flag",)) == "busy"
         assert not (run_dir / "failed.json").exists() and (run_dir / "launch.lock").exists()
-        assert maze_report.run_state(run, tmp_path / "runs") == "training"
+        assert maze_study.run_state(run, tmp_path / "runs") == "training"
     finally:
         holder.kill()
         holder.wait()
-    assert maze_report.take_lock(run_dir)  # its launcher died: the stale lock is taken over
+    assert runlock.take_lock(run_dir)  # its launcher died: the stale lock is taken over
     assert (run_dir / "launch.lock").read_text().strip() == str(os.getpid())
-    assert not maze_report.take_lock(run_dir)  # now held by this live process
+    assert not runlock.take_lock(run_dir)  # now held by this live process
     (run_dir / "launch.lock").unlink()
     (run_dir / "checkpoint.pt").write_bytes(b"not a checkpoint")
-    assert maze_report.run_state(run, tmp_path / "runs").startswith("interrupted, unreadable checkpoint")
-    assert maze_report.run_state(maze_report.Run("square_a", "cic", 1), tmp_path / "runs") == "not started"
+    assert maze_study.run_state(run, tmp_path / "runs").startswith("interrupted, unreadable checkpoint")
+    assert maze_study.run_state(maze_study.Run("square_a", "cic", 1), tmp_path / "runs") == "not started"
     (run_dir / "done.json").write_text("{}")
-    assert maze_report.run_state(run, tmp_path / "runs") == "done"
+    assert maze_study.run_state(run, tmp_path / "runs") == "done"
 
 
 def test_launch_methods_filter_rejects_unknown(tmp_path, capsys):
@@ -493,7 +497,7 @@ def test_rounded_keeps_ten_significant_digits():
     assert got == {"a": [0.215518957, 2, True], "b": {"c": 0.3333333333}}
 
 
-SUMMARY = maze_report.OUT / "summary.json"
+SUMMARY = maze_study.OUT / "summary.json"
 
 
 def test_committed_maze_verdicts_do_not_hang_on_the_bootstrap_seed():
@@ -503,7 +507,7 @@ def test_committed_maze_verdicts_do_not_hang_on_the_bootstrap_seed():
     per_seed = {k: {int(s): v for s, v in seeds.items()} for k, seeds in saved["per_seed"].items()}
     want = [(c["name"], c["verdict"]) for c in saved["comparisons"]]
     for seed in range(5):
-        comps = maze_report.comparisons(per_seed, saved["reps"], seed)
+        comps = maze_metrics.comparisons(per_seed, saved["reps"], seed)
         assert [(c["name"], c["verdict"]) for c in comps] == want, f"bootstrap seed {seed}"
         if seed == saved["comparison_seed"]:  # (from per-seed values rounded to 10 digits: equal to about 1e-9)
             for got, c in zip(comps, saved["comparisons"], strict=True):

@@ -14,7 +14,7 @@ No training. For every run's sampled trajectories (`trajectories.npz`, K skills 
   s_T, and on the states of whole trajectories (every s_1 .. s_T, the states HUSD's reward sees).
 - **MMD-Agg** (`mmd.mmd_agg_test`, MMDAggInc) of independence between final state and skill on the
   same pairs: its decision at level 0.05 and its smallest per-bandwidth p-value.
-- beside them the run's **I(final state; skill)** (`maze_report.mutual_information_bound`) and its
+- beside them the run's **I(final state; skill)** (`maze_metrics.mutual_information_bound`) and its
   **final-state accuracy** (`maze_env.skill_discriminability`), computed as the study computes them.
 
 The skills of a run are balanced (M trajectories each), not drawn at random, so a naive design that
@@ -48,12 +48,12 @@ from scipy.stats import rankdata
 import husd_ddpg
 import maze_env
 import mmd
-from tools import maze_report
+from tools import maze_metrics, maze_study
 
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
 RUNS = ROOT / "results" / "maze"
 BANDWIDTHS = tuple(husd_ddpg.Args.mmd_bandwidths)  # the script's defaults: paper Table 3, 5 in [0.1, 1]
-HUSD_R = min(husd_ddpg.Args.mmd_r, maze_report.STUDY_BATCH // 2 - 1)
+HUSD_R = min(husd_ddpg.Args.mmd_r, maze_study.STUDY_BATCH // 2 - 1)
 """the diagonals of HUSD's reward on the maze: its R (paper: 250) capped at batch / 2 - 1 as husd_ddpg.py caps it"""
 SKILL_SCALE = 1.0  # husd_ddpg.raw_skill_scale for one-hot skills
 DRAWS = 50  # independent-skill draws: the final states are repeated over this many draws (T = 50 layers otherwise)
@@ -61,7 +61,7 @@ TEST_BOOTSTRAP = 500  # MMD-Agg's wild-bootstrap samples (paper Table 3)
 ALPHA = 0.05
 BOOTSTRAP = 10_000  # resamples of the runs for Spearman's interval
 SEED = 0
-METHODS = tuple(maze_report.SCRIPTS)  # colours and the within-method rows: husd, cic, moss, becl, apt
+METHODS = tuple(maze_study.SCRIPTS)  # colours and the within-method rows: husd, cic, moss, becl, apt
 COLOURS = {"husd": "tab:red", "cic": "tab:blue", "moss": "tab:green", "becl": "tab:purple", "apt": "tab:gray"}
 STATISTICS = {"final": "mmd2_final", "trajectory": "mmd2_trajectory"}
 OUT_NAMES = ("mmd_vs_mi.json", "mmd_vs_mi.md", "figure_mmd_vs_mi.png")
@@ -186,10 +186,10 @@ def run_row(maze: str, method: str, seed: int, positions: np.ndarray) -> dict:
     K, M = pos.shape[:2]
     final = pos[:, :, -1]
     within, between = kernel_means(final)
-    modes = maze_report.final_state_modes(final)
+    modes = maze_metrics.final_state_modes(final)
     row = {"run": f"{maze}/{method}/seed{seed}", "maze": maze, "method": method, "family": method.split("_")[0],
            "seed": seed, "skills": K,
-           "mi_final_nats": maze_report.mutual_information_bound(final, seed),
+           "mi_final_nats": maze_metrics.mutual_information_bound(final, seed),
            "final_state_accuracy": maze_env.skill_discriminability(pos, seed=seed)["final_state_accuracy"],
            "mmd2_final": dependence_statistic(final[:, :, None], seed),
            "mmd2_trajectory": dependence_statistic(pos[:, :, 1:], seed),
@@ -201,7 +201,7 @@ def run_row(maze: str, method: str, seed: int, positions: np.ndarray) -> dict:
 
 def run_rows(src: Path) -> list[dict]:
     """`run_row` for every <src>/<maze>/<method>/seed<k>/trajectories.npz, in path order."""
-    runs = maze_report.read_runs(src)
+    runs = maze_metrics.read_runs(src)
     if not runs:
         raise FileNotFoundError(f"no runs under {src} (expected <maze>/<method>/seed<k>/trajectories.npz)")
     return [run_row(maze, method, seed, d["positions"]) for (maze, method), seeds in sorted(runs.items())
@@ -251,9 +251,9 @@ def groups(rows: list[dict]) -> dict[str, list[dict]]:
         out[f"{K}-skill runs"] = [r for r in rows if r["skills"] == K]
     for m in METHODS:
         mine = [r for r in rows if r["family"] == m]
-        out[maze_report.NAMES[m]] = mine
+        out[maze_study.NAMES[m]] = mine
         if any(r["skills"] != 10 for r in mine):
-            out[f"{maze_report.NAMES[m]}, 10 skills"] = [r for r in mine if r["skills"] == 10]
+            out[f"{maze_study.NAMES[m]}, 10 skills"] = [r for r in mine if r["skills"] == 10]
     return {k: v for k, v in out.items() if len(v) >= 3}
 
 
@@ -392,7 +392,7 @@ def figure(rows: list[dict], result: dict, src: Path, path: Path) -> None:
                 pts = [(r["mi_final_nats"], r[key]) for r in rows if r["family"] == m and r["skills"] == K]
                 if pts:
                     ax.scatter(*zip(*pts, strict=True), c=COLOURS[m], marker=marker, s=28, alpha=0.8,
-                               label=f"{maze_report.NAMES[m]}" + (", 30 skills" if K == 30 else ""))
+                               label=f"{maze_study.NAMES[m]}" + (", 30 skills" if K == 30 else ""))
         if pair is not None and name == "final":
             for run, txt in ((pair["higher_I"], "a"), (pair["higher_mmd2"], "b")):
                 r = next(r for r in rows if r["run"] == run)
@@ -416,7 +416,7 @@ def figure(rows: list[dict], result: dict, src: Path, path: Path) -> None:
             r = next(r for r in rows if r["run"] == run)
             ax.set_title(f"({txt}) {run}\nI = {r['mi_final_nats']:.2f} nats, MMD^2 = {r['mmd2_final']:.4f}",
                          fontsize=10)
-    replace = maze_report.replace_atomically
+    replace = maze_study.replace_atomically
     replace(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png", metadata={"Software": None}))
     plt.close(fig)
 
@@ -424,8 +424,8 @@ def figure(rows: list[dict], result: dict, src: Path, path: Path) -> None:
 def write(rows: list[dict], result: dict, src: Path, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     doc = {"command": command(src), "settings": settings(), **result, "runs": rows}
-    maze_report.replace_atomically(out / "mmd_vs_mi.json", lambda tmp: tmp.write_text(json.dumps(doc, indent=2) + "\n"))
-    maze_report.replace_atomically(out / "mmd_vs_mi.md", lambda tmp: tmp.write_text(markdown(rows, result, src)))
+    maze_study.replace_atomically(out / "mmd_vs_mi.json", lambda tmp: tmp.write_text(json.dumps(doc, indent=2) + "\n"))
+    maze_study.replace_atomically(out / "mmd_vs_mi.md", lambda tmp: tmp.write_text(markdown(rows, result, src)))
     figure(rows, result, src, out / "figure_mmd_vs_mi.png")
 
 

@@ -1,9 +1,10 @@
 """A lock file per run folder, so that two launchers on one machine never train the same run at once.
 
 `take_lock(run_dir)` creates `run_dir/launch.lock` holding this process's id, atomically (O_EXCL); it fails
-while that id names a live process and takes over a lock left by a process that died. Used by
-`tools/maze_report.py --launch` and by `tools/sweep.py`'s local and debug launchers. The process ids are this
-machine's: on a cluster, where jobs of one sweep run on different nodes, SLURM's own bookkeeping applies.
+while that id names a live process and takes over a lock left by a process that died. Used by the maze
+study's launcher (tools/maze_study.py, `python -m tools.maze_report --launch`) and by `tools/sweep.py`'s local and
+debug launchers. The process ids are this machine's: on a cluster, where jobs of one sweep run on different nodes,
+SLURM's own bookkeeping applies.
 """
 
 from __future__ import annotations
