@@ -6,6 +6,7 @@ import functools
 import json
 import math
 import subprocess
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -334,7 +335,7 @@ def test_report_errors(tmp_path, capsys):
     with pytest.raises(SystemExit, match="no finished runs"):  # the command line says it without a traceback
         maze_report.main(["--runs-from", str(tmp_path), "--out", str(tmp_path / "out")])
     capsys.readouterr()
-    # argparse's error: exit status 2 and the message on stderr; the folders are temporary, so that without the
+    # a usage error: exit status 2 and one line on stderr; the folders are temporary, so that without the
     # check the report would fail on them (another message) rather than rebuild results/maze in place
     with pytest.raises(SystemExit) as e:
         maze_report.main(["--workers", "0", "--runs-from", str(tmp_path), "--out", str(tmp_path / "out")])
@@ -490,6 +491,61 @@ def test_launch_methods_filter_rejects_unknown(tmp_path, capsys):
         maze_report.main(["--launch", "--part", "tree30", "--mazes", "square_a", "--runs-dir", str(tmp_path),
                           "--out", str(tmp_path)])
     assert "--mazes ['square_a']" in capsys.readouterr().err
+
+
+def usage_error(capsys, argv: list[str]) -> str:
+    """The one line of stderr that maze_report.main prints for `argv`, after checking its exit status (2)."""
+    with pytest.raises(SystemExit) as e:
+        maze_report.main(argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.count("\n") == 1 and err.startswith("error: "), err
+    return err
+
+
+def test_command_line_errors_are_one_line_and_say_what_is_allowed(tmp_path, capsys):
+    where = ["--runs-dir", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]
+    assert "got [0, 0]" in usage_error(capsys, ["--seeds", "0", "0", *where])
+    assert "--seeds must be distinct non-negative integers, got [-1]" in usage_error(capsys, ["--seeds=-1", *where])
+    assert "got []" in usage_error(capsys, ["--seeds", *where])
+    assert "--part needs at least one of core, tree30, lambda, batch, large_lambda" in usage_error(
+        capsys, ["--part", *where])
+    assert "--num-train-frames must be >= 1, got 0" in usage_error(capsys, ["--num-train-frames", "0", *where])
+    assert "the study's methods are [" in usage_error(capsys, ["--launch", "--methods", "dads", *where])
+    with pytest.raises(SystemExit) as e:  # tyro's own check of a choice names the allowed ones
+        maze_report.main(["--part", "cores", *where])
+    err = capsys.readouterr().err  # (a box of wrapped lines)
+    assert e.value.code == 2 and "invalid choice 'cores' for argument '--part'" in err and "'large_lambda'" in err
+    assert not (tmp_path / "out").exists() and not (tmp_path / "runs").exists()
+
+
+def test_help_shows_the_description_and_each_default_once(capsys):
+    with pytest.raises(SystemExit) as e:
+        maze_report.main(["--help"])
+    out = capsys.readouterr().out
+    assert e.value.code == 0
+    title = maze_report.__doc__.splitlines()[0]
+    assert out.count(title) == 1 and out.count("python -m tools.maze_report --launch ") == 1
+    n_fields = len(maze_report.Args.__dataclass_fields__)
+    assert out.count("(default:") == n_fields  # each field's default, once, in tyro's words
+    assert f"commit {maze_study.CORE_FIX[:7]}" in out  # --allow-stale names the core fix
+    assert "--adopt SRC RUN" in out
+
+
+def test_the_flags_choices_are_the_grids():
+    hints = typing.get_type_hints(maze_report.Args)
+    assert typing.get_args(typing.get_args(hints["part"])[0]) == maze_study.PARTS + maze_study.EXTRA_PARTS
+    assert typing.get_args(typing.get_args(hints["mazes"])[0]) == maze_study.MAZES
+    assert maze_report.Args().part == maze_study.PARTS and maze_report.Args().mazes == maze_study.MAZES
+
+
+def test_status_and_adopt_from_the_command_line(tmp_path, capsys):
+    maze_report.main(["--status", "--seeds", "1", "--part", "core", "--mazes", "square_a", "--runs-dir", str(tmp_path)])
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines[:-1]] == [f"square_a/{m}/seed1" for m in maze_study.SCRIPTS]
+    assert all(line.endswith(" not started") for line in lines[:-1]) and lines[-1] == f"0/5 runs done under {tmp_path}"
+    with pytest.raises(SystemExit, match="not a run of the study"):  # --adopt SRC RUN: two values
+        maze_report.main(["--adopt", str(tmp_path), "square_a/husd_lambda7/seed1", "--runs-dir", str(tmp_path),
+                          "--out", str(tmp_path)])
 
 
 def test_rounded_keeps_ten_significant_digits():

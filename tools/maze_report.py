@@ -5,25 +5,24 @@
     python -m tools.maze_report --runs-from DIR   # ... from the trajectory files under DIR instead
 
 The study: HUSD, CIC, MOSS, BeCL and APT on square_a and square_tree (10 skills; APT has no skills, its 10
-"skills" are 10 groups of 20 rollouts of the same policy), HUSD, CIC and MOSS on square_tree with 30
-skills, HUSD's lambda in {0, 10, 1e2, 1e3, 1e4, 1e5} on square_a (the paper's values; the default, 15, is
-the `husd` run), all at one batch for every method (STUDY_BATCH), and the five methods on square_a at the
-other batch (`<method>_batch<b>`: does the batch decide the comparison?); 3 seeds (0, 1, 2) each, the
-paper's budget (2,500 episodes x 50 steps), every script's default maze settings otherwise. Each run is
-`runs/maze/<maze>/<method>/seed<k>/`; a finished run (done.json) is skipped, an interrupted one is resumed
-from its checkpoint, and a failed one (its exit code and log tail in failed.json) is skipped until
-`--retry-failed`. So the same command can be repeated after any interruption. `--seeds 0`,
-`--part core|tree30|lambda|batch`, `--mazes square_a` or `--methods cic ...` launches a subset; the order
-is seed by seed so that the first seed of every panel finishes first.
+skills are 10 groups of 20 rollouts of the same policy), HUSD, CIC and MOSS on square_tree with 30 skills,
+HUSD's lambda in {0, 10, 1e2, 1e3, 1e4, 1e5} on square_a (the paper's values; the default, 15, is the husd
+run), all at one batch for every method (STUDY_BATCH), and the five methods on square_a at the other
+batch (the runs <method>_batch<b>: does the batch decide the comparison?); 3 seeds (0, 1, 2) each, the paper's
+budget (2,500 episodes x 50 steps), every script's default maze settings otherwise. Each run is the folder
+runs/maze/<maze>/<method>/seed<k>/; a finished run (done.json) is skipped, an interrupted one is resumed
+from its checkpoint, and a failed one (its exit code and log tail in failed.json) is skipped until the
+flag --retry-failed is given. So the same command can be repeated after any interruption. A subset is launched
+with --seeds 0, --part core|tree30|lambda|batch, --mazes square_a or --methods cic ...; the order is seed by
+seed so that the first seed of every panel finishes first.
 
 Every number comes from the sampled trajectories (exploration noise on) that each run writes, copied to
-`results/maze/<maze>/<method>/seed<k>/trajectories.npz`:
-coverage of all states and of final states (bins 0.5 and 0.1), 1-NN skill accuracy from final states
-and from whole trajectories, a lower bound on I(final state; skill) in nats, and the MMD-Agg test of
-independence between final states and skills. Means and standard errors over seeds, a uniform
-random-policy row, the comparisons (HUSD against each method, random actions against each, each lambda
-against lambda 0, each batch against the other: `verdicts.RULE` on the per-seed values), `tables.md` and
-`summary.json`, and the figures, go to `results/maze/`.
+results/maze/<maze>/<method>/seed<k>/trajectories.npz: coverage of all states and of final states (bins of
+side 0.5 and 0.1), 1-NN skill accuracy from final states and from whole trajectories, a lower bound on
+I(final state; skill) in nats, and the MMD-Agg test of independence between final states and skills. Means
+and standard errors over seeds, a uniform random-policy row, the comparisons (HUSD against each method,
+random actions against each, each lambda against lambda 0, each batch against the other: verdicts.RULE on
+the per-seed values), the tables (tables.md, summary.json) and the figures go to results/maze/.
 
 The code: tools/maze_study.py (the grid, the launcher, --status, --adopt), tools/maze_metrics.py (every
 number), tools/maze_figures.py (the figures); this file writes the tables and reads the command line.
@@ -31,13 +30,15 @@ number), tools/maze_figures.py (the figures); this file writes the tables and re
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal, NoReturn
 
 import numpy as np
+import tyro
 
 from tools import verdicts
 from tools.maze_figures import study_figures
@@ -84,6 +85,9 @@ from tools.maze_study import (
     study_runs,
 )
 
+PROG = "python -m tools.maze_report"
+DESCRIPTION = __doc__.partition("\n\nThe study:")[0] + "\n\nThe grid, the metrics and the outputs: docs/maze_study.md."
+"""--help's text: the title and the commands (the rest of this docstring is for readers of the code)"""
 SIGNIFICANT = 10
 """summary.json keeps this many significant digits: the metrics' last bits vary with the machine's
 floating-point reduction order (threads), and a rerun must write the same file"""
@@ -91,6 +95,38 @@ HEADLINE = (("coverage_all_0.5", "coverage"), ("final_state_accuracy", "final-st
             ("mi_final_nats", "I(final; z) nats"))
 PLACES_GRID, SPREADS = (1, 2, 3, 4, 5, 10), (0.03, 0.27)  # spreads: those of lambda >= 1e3 and of the default
 COMPARISON_COLUMNS = ("comparison", "seeds", "difference of the means [95% CI]", "P(A > B) [95% CI]", "verdict")
+
+
+@dataclass
+class Args:
+    launch: bool = False
+    """train the missing runs first (skip done ones, resume interrupted ones), then write the report"""
+    adopt: Annotated[tuple[Path, str] | None, tyro.conf.arg(metavar="SRC RUN")] = None
+    """adopt the finished run SRC as RUN (<maze>/<method>/seed<k>) if its config.json is the study's, then stop"""
+    status: bool = False
+    """list where each run of --seeds, --part and --mazes stands under --runs-dir, then stop"""
+    runs_from: Path | None = None
+    """read the trajectories from DIR/<maze>/<method>/seed<k>/ instead of from --out"""
+    runs_dir: Path = RUNS
+    """where --launch puts the run folders"""
+    out: Path = OUT
+    """figures, tables and copied trajectories (the report reads the runs copied here)"""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """seeds to launch or list"""
+    part: tuple[Literal["core", "tree30", "lambda", "batch", "large_lambda"], ...] = PARTS
+    """parts of the study to launch or list (large_lambda, an investigation, only when named)"""
+    methods: Annotated[tuple[str, ...], tyro.conf.arg(help_behavior_hint="(default: all of the study's)")] = ()
+    """launch only these methods, e.g. cic husd_lambda0"""
+    mazes: tuple[Literal["square_a", "square_tree"], ...] = MAZES
+    """launch (or list with --status) only the runs on these mazes"""
+    workers: int = 2
+    """runs at a time (1 torch thread each)"""
+    retry_failed: bool = False
+    """rerun runs that failed before"""
+    allow_stale: bool = False
+    """report runs trained before the core fix (commit 6303320), marked as stale, instead of refusing them"""
+    num_train_frames: int | None = None
+    """reduced budget for a quick check (None: the study's, the scripts' default 125,000)"""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -329,71 +365,61 @@ def report(src: Path, out: Path, allow_stale: bool = False) -> dict:
 # ---------------------------------------------------------------------------------------------
 # The command line
 # ---------------------------------------------------------------------------------------------
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
-    p.add_argument("--launch", action="store_true", help="train the missing runs first (skip done, resume the rest)")
-    p.add_argument("--adopt", nargs=2, metavar=("SRC", "RUN"), default=None,
-                   help="take the finished run folder SRC as the study's run RUN (<maze>/<method>/seed<k>) if its "
-                        "config.json matches the study's settings exactly, then stop")
-    p.add_argument("--status", action="store_true", help="list where each run of the grid stands, then stop")
-    p.add_argument("--runs-from", type=Path, default=None,
-                   help="read trajectories from DIR/<maze>/<method>/seed<k>/ (default: results/maze, the committed "
-                        "copies; with --launch: runs/maze)")
-    p.add_argument("--runs-dir", type=Path, default=RUNS, help="where --launch puts the run folders")
-    p.add_argument("--out", type=Path, default=OUT, help="figures, tables and copied trajectories")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--part", choices=PARTS + EXTRA_PARTS, nargs="+", default=list(PARTS),
-                   help=f"parts of the study (default: {' '.join(PARTS)}; {' '.join(EXTRA_PARTS)} only when named)")
-    p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
-                   help="launch only these methods (e.g. cic husd_lambda0; default: all of the study's)")
-    p.add_argument("--mazes", choices=MAZES, nargs="+", default=list(MAZES),
-                   help="launch (or list with --status) only the runs on these mazes (default: both)")
-    p.add_argument("--workers", type=int, default=2, help="runs at a time (1 torch thread each)")
-    p.add_argument("--retry-failed", action="store_true", help="rerun runs that failed before")
-    p.add_argument("--allow-stale", action="store_true",
-                   help=f"report runs trained before the core fix (commit {CORE_FIX[:7]}), marked as stale, instead "
-                        "of refusing them")
-    p.add_argument("--num-train-frames", type=int, default=None,
-                   help="reduced budget for a quick check (the study uses the scripts' default, 125,000)")
-    return p
+def usage_error(message: str) -> NoReturn:
+    """What is wrong with the command line, on one line of stderr; exit status 2, as tyro's own parse errors."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
 
 
-def runs_to_launch(a: argparse.Namespace, p: argparse.ArgumentParser) -> list[Run]:
-    """The runs of the grid that --seeds, --part, --mazes and --methods select (an unknown method or an empty
-    selection is a usage error)."""
-    todo = [r for r in study_runs(a.seeds, tuple(a.part)) if r.maze in a.mazes]
-    if a.methods is not None:
+def check_args(a: Args) -> None:
+    """The checks tyro's types cannot make: counts and seeds in range, no empty selection."""
+    if a.workers < 1:
+        usage_error(f"--workers must be >= 1, got {a.workers}")
+    if not a.seeds or any(s < 0 for s in a.seeds) or len(set(a.seeds)) != len(a.seeds):
+        usage_error(f"--seeds must be distinct non-negative integers, got {list(a.seeds)}")
+    for name, allowed in (("part", PARTS + EXTRA_PARTS), ("mazes", MAZES)):
+        if not getattr(a, name):
+            usage_error(f"--{name} needs at least one of {', '.join(allowed)}")
+    if a.num_train_frames is not None and a.num_train_frames < 1:
+        usage_error(f"--num-train-frames must be >= 1, got {a.num_train_frames}")
+
+
+def selected_runs(a: Args) -> list[Run]:
+    """The runs of the grid that --seeds, --part and --mazes select."""
+    return [r for r in study_runs(list(a.seeds), tuple(a.part)) if r.maze in a.mazes]
+
+
+def runs_to_launch(a: Args) -> list[Run]:
+    """selected_runs narrowed to --methods; an unknown method or an empty selection is a usage error."""
+    todo = selected_runs(a)
+    if a.methods:
         known = study_methods()
         unknown = sorted(set(a.methods) - set(known))
         if unknown:
-            p.error(f"unknown --methods {unknown}; the study's methods are {known}")
+            usage_error(f"unknown --methods {unknown}; the study's methods are {known}")
         todo = [r for r in todo if r.method in a.methods]
     if not todo:
-        p.error(f"no run of the study has --methods {a.methods}, --part {a.part} and --mazes {a.mazes}")
+        usage_error(f"no run of the study has --methods {list(a.methods) or None}, --part {list(a.part)} and "
+                    f"--mazes {list(a.mazes)}")
     return todo
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = parser()
-    a = p.parse_args(argv)
-    if a.workers < 1:
-        p.error(f"--workers must be >= 1, got {a.workers}")
-    if any(s < 0 for s in a.seeds):
-        p.error(f"--seeds must be non-negative, got {a.seeds}")
+    a = tyro.cli(Args, args=argv, prog=PROG, description=DESCRIPTION, config=(tyro.conf.FlagCreatePairsOff,))
+    check_args(a)
     extra = () if a.num_train_frames is None else ("--num-train-frames", str(a.num_train_frames))
     if a.adopt:
         try:
-            run = adopt(Path(a.adopt[0]), a.adopt[1], a.runs_dir, a.out, extra)
+            run = adopt(a.adopt[0], a.adopt[1], a.runs_dir, a.out, extra)
         except (FileNotFoundError, FileExistsError, ValueError) as e:
             sys.exit(f"error: {e}")
         print(f"adopted {a.adopt[0]} as {run.rel} (settings checked)")
         return
     if a.status:
-        print_status([r for r in study_runs(a.seeds, tuple(a.part)) if r.maze in a.mazes], a.runs_dir)
+        print_status(selected_runs(a), a.runs_dir)
         return
     if a.launch:
-        launch_all(runs_to_launch(a, p), a.runs_dir, a.out, a.retry_failed, a.workers, extra)
+        launch_all(runs_to_launch(a), a.runs_dir, a.out, a.retry_failed, a.workers, extra)
     try:
         report(a.runs_from or a.out, a.out, allow_stale=a.allow_stale)
     except (FileNotFoundError, ValueError) as e:
