@@ -70,6 +70,7 @@ from tools.maze_study import (
     OUT,
     PAPER_FRAMES,
     PARTS,
+    ROOT,
     RUNS,
     SCRIPTS,
     SKILLS30,
@@ -107,10 +108,11 @@ class Args:
     """list where each run of --seeds, --part and --mazes stands under --runs-dir, then stop"""
     runs_from: Path | None = None
     """read the trajectories from DIR/<maze>/<method>/seed<k>/ instead of from --out"""
-    runs_dir: Path = RUNS
-    """where --launch puts the run folders"""
-    out: Path = OUT
-    """figures, tables and copied trajectories (the report reads the runs copied here)"""
+    runs_dir: Path = RUNS.relative_to(ROOT)
+    """where --launch puts the run folders (a relative path is under the repository root)"""
+    out: Path = OUT.relative_to(ROOT)
+    """figures, tables and copied trajectories (the report reads the runs copied here; a relative path is under the
+    repository root)"""
     seeds: tuple[int, ...] = (0, 1, 2)
     """seeds to launch or list"""
     part: tuple[Literal["core", "tree30", "lambda", "batch", "large_lambda"], ...] = PARTS
@@ -406,6 +408,7 @@ def runs_to_launch(a: Args) -> list[Run]:
 
 def main(argv: list[str] | None = None) -> None:
     a = tyro.cli(Args, args=argv, prog=PROG, description=DESCRIPTION, config=(tyro.conf.FlagCreatePairsOff,))
+    a.runs_dir, a.out = ROOT / a.runs_dir, ROOT / a.out  # an absolute path stays as it is
     check_args(a)
     extra = () if a.num_train_frames is None else ("--num-train-frames", str(a.num_train_frames))
     if a.adopt:
