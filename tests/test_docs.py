@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 import urlb_env
-from tools import bench, maze_report, urlb_report, verdicts
+from tools import bench, maze_report, urlb_names, urlb_report, verdicts
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -277,7 +277,7 @@ def test_urlb_reduced_score_table_is_the_reports(domain):
     rows = [r for r in rows if r not in paper]
     tasks = head[2:-2]
     for r in paper:  # "HUSD in the paper (Table 4 / expert score, ...)": the paper's means / the same expert scores
-        m = next(k for k, v in urlb_report.DISPLAY_NAMES.items() if r["method"].startswith(f"{v} in the paper"))
+        m = next(k for k, v in urlb_names.DISPLAY_NAMES.items() if r["method"].startswith(f"{v} in the paper"))
         table4 = urlb_report.PAPER_TABLE4[m]
         assert {t: r[t] for t in tasks} == {t: f"{table4[t][0] / urlb_env.expert_score(t, 'husd'):.3f}"
                                             for t in tasks}, r["method"]
@@ -320,7 +320,7 @@ def quadruped_finetuning_text(runs: list[dict]) -> str:
     tasks = [t for t in urlb_report.urlb_env.TASKS if t.startswith("quadruped_")]
     mine = [r for r in runs if r["stage"] == "finetune" and r["domain"] == "quadruped"]
     parts = []
-    for m in urlb_report.by_name({r["exp_name"] for r in mine}):
+    for m in urlb_names.by_name({r["exp_name"] for r in mine}):
         seeds = {t: tuple(sorted(r["seed"] for r in mine if r["exp_name"] == m and r["env_id"] == t)) for t in tasks}
         groups = sorted({s for s in seeds.values() if s}, key=lambda s: (-len(s), s))
         text = []
@@ -350,10 +350,10 @@ def walker_walk_text() -> str:
     the second pretrainings they start from (each run's done.json)."""
     done = sorted(WALK.rglob("done.json"))
     parts = []
-    for m in urlb_report.by_name(WALK_METHODS):
+    for m in urlb_names.by_name(WALK_METHODS):
         seeds = sorted(int(d.parent.name.removeprefix("seed")) for d in done
                        if d.parts[-4:-2] == ("walker_walk", m))
-        name = "HUSD (λ=15)" if m == "husd_ddpg" else urlb_report.DISPLAY_NAMES[m]  # the test below checks 15
+        name = "HUSD (λ=15)" if m == "husd_ddpg" else urlb_names.DISPLAY_NAMES[m]  # the test below checks 15
         parts.append(f"{name}: seed{'s' if len(seeds) != 1 else ''} "
                      + (", ".join(map(str, seeds)) or "none"))
     minutes = {stage: [json.loads(d.read_text())["time_s"] / 60 for d in done if d.parts[-5] == stage]

@@ -8,7 +8,8 @@ import pytest
 from scipy.stats import trim_mean
 
 import urlb_env
-from tools import urlb_report
+from tools import urlb_names, urlb_report
+from tools.urlb_names import HusdSetting
 
 
 def finetune_run(root: Path, method: str, task: str, seed: int, ret: float, frames=1000, last=None, header=None,
@@ -56,7 +57,7 @@ def test_urlb_aggregates_match_direct_formulas(tmp_path):
     assert "0.7962" in report and "964 ± 4" in report  # the paper's numbers beside ours
     rows = [line.split(" | ")[0] for line in report.split("## Aggregates")[1].split("##")[0].splitlines()
             if line.startswith("| ") and "---" not in line][1:]
-    assert rows == ["| " + urlb_report.display(m) for m in sorted(aggs, key=lambda m: -aggs[m]["IQM"][0])]
+    assert rows == ["| " + urlb_names.display(m, {}) for m in sorted(aggs, key=lambda m: -aggs[m]["IQM"][0])]
     assert (tmp_path / "out" / "aggregates.png").stat().st_size > 0
     again = urlb_report.main(urlb_report.Args(runs=str(tmp_path / "runs"), out=str(tmp_path / "out2"), reps=500))
     assert again == aggs  # seeded bootstrap
@@ -293,18 +294,19 @@ def test_urlb_comparison_pairs():
     labelled = ["ddpg (new)", "ddpg (old)", "cic_ddpg (old)", "cic_ddpg (new)", "apt_ddpg (new)"]
     assert urlb_report.comparison_pairs(labelled, ("new", "old")) == [("cic_ddpg (new)", "cic_ddpg (old)"),
                                                                       ("ddpg (new)", "ddpg (old)")]
-    assert urlb_report.display("ddpg (hard clamp)") == "DDPG, no pretraining (hard clamp)"
-    assert urlb_report.display("husd_ddpg_lam100") == "husd_ddpg_lam100"
+    assert urlb_names.display("ddpg (hard clamp)", {}) == "DDPG, no pretraining (hard clamp)"
+    assert urlb_names.display("husd_ddpg_lam100", {}) == "husd_ddpg_lam100"  # a setting whose lambda is unknown
 
 
-def test_urlb_display_same_lambda(monkeypatch):
+def test_urlb_display_same_lambda():
     """Two HUSD settings trained at one lambda get two names: the first exp_name the plain one, the other its
     exp_name beside the lambda; a setting at another lambda, or in another labelled folder, keeps the plain one."""
-    monkeypatch.setattr(urlb_report, "HUSD_LAMBDAS", {"husd_ddpg": 15.0, "husd_ddpg_lam15": 15.0,
-                                                      "husd_ddpg_lam1000": 1000.0, "husd_ddpg_lam15 (new)": 15.0})
-    names = {m: urlb_report.display(m) for m in urlb_report.HUSD_LAMBDAS}
+    settings = {"husd_ddpg": HusdSetting(15.0), "husd_ddpg_lam15": HusdSetting(15.0),
+                "husd_ddpg_lam1000": HusdSetting(1000.0), "husd_ddpg_lam15 (new)": HusdSetting(15.0)}
+    names = {m: urlb_names.display(m, settings) for m in settings}
     assert names == {"husd_ddpg": "HUSD (λ=15)", "husd_ddpg_lam15": "HUSD (λ=15, husd_ddpg_lam15)",
                      "husd_ddpg_lam1000": "HUSD (λ=1000)", "husd_ddpg_lam15 (new)": "HUSD (λ=15) (new)"}
+    assert urlb_names.display("husd_ddpg", {}) == "HUSD"  # only the settings given name a setting by its lambda
 
 
 def test_urlb_paper_order():
@@ -336,18 +338,18 @@ def test_committed_study_verdicts_do_not_hang_on_the_bootstrap_seed(report):
     """The reduced study's verdicts are the same for bootstrap seeds 0-4, on both scores; and the committed
     comparisons.json is what the code computes from the committed runs."""
     saved = json.loads((report / "comparisons.json").read_text())
-    results = [r for root in saved["runs"] for r in urlb_report.collect(STUDY.parents[1] / root)[0]]  # its --runs
-    results = [r for r in results if r.task in saved["tasks"]]  # the tasks the report covers (its --tasks)
+    results, _, settings = urlb_report.collect_all(urlb_report.Args(  # its --runs, and the tasks it covers (--tasks)
+        runs=tuple(str(STUDY.parents[1] / root) for root in saved["runs"]), tasks=tuple(saved["tasks"])))
     finals, kept, tasks, _ = urlb_report.build_matrices(results, saved["expert_table"], True)
     assert tasks == saved["tasks"]
     lasts = urlb_report.score_matrices(results, kept, tasks, saved["expert_table"], urlb_report.last_mean_score)
     pairs = urlb_report.comparison_pairs(kept)
     blocks = urlb_report.snapshot_blocks(results, kept, tasks)
-    assert saved["clusters"] == {m: [[tasks[i] for i in b] for b in blocks[m]] for m in urlb_report.by_name(kept)}
+    assert saved["clusters"] == {m: [[tasks[i] for i in b] for b in blocks[m]] for m in urlb_names.by_name(kept)}
     assert [(c["a"], c["b"]) for c in saved["comparisons"]] == pairs
     want = [(c["final"]["verdict"], c["last_mean"]["verdict"]) for c in saved["comparisons"]]
     for seed in range(5):
-        comps = urlb_report.comparisons(finals, lasts, pairs, tasks, saved["reps"], seed, blocks)
+        comps = urlb_report.comparisons(finals, lasts, pairs, tasks, saved["reps"], seed, settings, blocks)
         assert [(c["final"]["verdict"], c["last_mean"]["verdict"]) for c in comps] == want, f"bootstrap seed {seed}"
         if seed == saved["seed"]:
             assert json.loads(json.dumps(comps)) == saved["comparisons"]

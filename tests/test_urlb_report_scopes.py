@@ -8,7 +8,7 @@ import pytest
 from scipy import stats
 
 import urlb_env
-from tools import urlb_report
+from tools import urlb_costs, urlb_mmd, urlb_mmd_outcome, urlb_report
 
 REPS = 300
 
@@ -195,8 +195,8 @@ def test_the_relation_is_computed_within_each_domain():
     """Four walker runs and two quadruped ones: walker's rho is that of its four alone, quadruped's is not
     computed."""
     def share(domain, seed, ratio):
-        return urlb_report.urlb_mmd.Share(f"pretrain/{domain}/husd_ddpg/seed{seed}", "husd_ddpg", domain, seed,
-                                          1000.0, "raw", 1000, {"ratio": ratio}, (np.zeros(1), np.zeros(1)))
+        return urlb_mmd.Share(f"pretrain/{domain}/husd_ddpg/seed{seed}", "husd_ddpg", domain, seed,
+                              1000.0, "raw", 1000, {"ratio": ratio}, (np.zeros(1), np.zeros(1)))
 
     def result(task, seed, score):
         return urlb_report.RunResult("husd_ddpg", task, seed, 1000, score * urlb_env.expert_score(task, "husd"),
@@ -207,7 +207,7 @@ def test_the_relation_is_computed_within_each_domain():
     shares += [share("quadruped", i, r) for i, (r, _) in enumerate(quadruped)]
     results = [result("walker_stand", i, v) for i, (_, v) in enumerate(walker)]
     results += [result("quadruped_walk", i, v) for i, (_, v) in enumerate(quadruped)]
-    out = urlb_report.mmd_outcome(shares, results, "husd")
+    out = urlb_mmd_outcome.mmd_outcome(shares, results, "husd")
     want = stats.spearmanr(*zip(*walker, strict=True)).statistic
     assert out["domains"]["walker"]["n"] == 4
     assert out["domains"]["walker"]["spearman_rho"] == pytest.approx(want, abs=1e-6)
@@ -317,9 +317,9 @@ def test_cpu_kind_names_a_run_s_cpu_from_what_its_config_holds():
     import husd_ddpg
 
     info = husd_ddpg.cpu_info()
-    kind = urlb_report.cpu_kind("AMD EPYC", info)
+    kind = urlb_costs.cpu_kind("AMD EPYC", info)
     if "vendor" in info:  # Linux
         assert kind == f"{info['model_name']} ({info['vendor']} {info['family']}/{info['model']}/{info['stepping']})"
-    assert urlb_report.cpu_kind(None, {"platform": "macOS-14-arm64", "processor": "arm"}) == "arm"
-    assert urlb_report.cpu_kind("AMD EPYC", None) == "AMD EPYC"
-    assert urlb_report.cpu_kind(None, None) == urlb_report.NO_CPU == "not recorded"
+    assert urlb_costs.cpu_kind(None, {"platform": "macOS-14-arm64", "processor": "arm"}) == "arm"
+    assert urlb_costs.cpu_kind("AMD EPYC", None) == "AMD EPYC"
+    assert urlb_costs.cpu_kind(None, None) == urlb_costs.NO_CPU == "not recorded"

@@ -26,14 +26,17 @@ same expert scores).
 Writes `OUT/aggregates.json` ({exp_name: {"IQM": [point, low, high], ...}}, normalised scores as
 fractions), `OUT/comparisons.json` (the rule, the --runs folders, every comparison, the paper's order), `OUT/report.md`,
 `OUT/runs.md` / `OUT/runs.json` (every finished run under --runs, pretraining included, with its commit,
-minutes and CPU, and the totals per stage, domain and method),
+minutes and CPU, and the totals per stage, domain and method: `tools/urlb_costs.py`),
 `OUT/per_task.md` (Table 4 style: mean return +- standard error per task, with the uniform random policy's
 return from --random-returns as a reference row), `OUT/aggregates.png` (Fig. 1 style), the learning curves
 `OUT/curves.png` and `OUT/curves.md` (normalised evaluation return against finetuning frames, mean +- standard
 error over seeds, one panel per task) and `OUT/per_task.png` (each task's final normalised return per method:
 every seed and the mean +- standard error; the random policy's mean a dashed line), and prints the report.
 With --labels, the methods of each --runs folder are named "exp_name (label)", so that runs of two versions of
-the code can be set side by side.
+the code can be set side by side. A HUSD setting is named by its lambda ("HUSD (λ=1000)": `tools/urlb_names.py`).
+For the HUSD pretraining runs under --runs with a logged MMD share: `OUT/mmd_share.md`, `.json` and `.png`
+(`tools/urlb_mmd.py`), and the share against the finetuning outcome in report.md and comparisons.json
+(`tools/urlb_mmd_outcome.py`).
 
 A method must have the same seeds on every task: a missing run is an error that names it (or, with
 --allow-missing, the seeds it lacks are dropped for that method, a method with no seed finished on every
@@ -50,14 +53,28 @@ import sys
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
+from types import MappingProxyType
 from typing import Literal
 
 import numpy as np
 import tyro
 
 import urlb_env
-from tools import urlb_mmd, verdicts
+from tools import urlb_costs, urlb_mmd_outcome, verdicts
+from tools.urlb_names import (
+    CONTROL,
+    DISPLAY_NAMES,
+    FOCUS,
+    HusdSetting,
+    HusdSettings,
+    by_name,
+    display,
+    is_husd,
+)
 
+# ---------------------------------------------------------------------------------------------
+# Constants: the paper's numbers, the report's settings, its tables' columns
+# ---------------------------------------------------------------------------------------------
 # The paper's Table 4 (mean +- standard error of the final return over 12 seeds; 2M pretraining frames,
 # 100k finetuning frames). Columns in urlb_env.TASKS order. None: the cell is illegible in our copy of the
 # paper's text (the extraction garbled it), not a missing result.
@@ -87,22 +104,29 @@ PAPER_AGGREGATES = {  # the paper's Fig. 1 / Sec. 4.2, point estimates as fracti
     "apt_ddpg": {"IQM": 0.7332, "OG": 0.2810}, "becl_ddpg": {"IQM": 0.7058, "OG": 0.3098}}
 METRICS = ("IQM", "Mean", "Median", "OG")
 EVAL_COLUMNS = ("frame", "episode_reward", "normalized_score")
-DISPLAY_NAMES = {"husd_ddpg": "HUSD", "cic_ddpg": "CIC", "apt_ddpg": "APT", "becl_ddpg": "BeCL", "moss_ddpg": "MOSS",
-                 "ddpg": "DDPG, no pretraining"}
-"""exp_name -> the name in tables and figures (in this order where methods are listed by name)"""
-FOCUS, CONTROL = "husd_ddpg", "ddpg"
-"""the comparisons: every HUSD setting (an exp_name starting with FOCUS) against every other method, every other
-method against CONTROL"""
-HUSD_LAMBDAS: dict[str, float] = {}
-"""method -> the mmd_lambda of its runs, for the HUSD settings of the report being made (set by `main` from the
-runs' config.json, so that display() names each setting by its lambda: "HUSD (λ=1000)")"""
 LAST_EVALUATIONS = 3
 """the robustness check scores a run by the mean of its last this many evaluations"""
 RANDOM_RETURNS = "results/urlb_random/random_returns.json"
 """the committed random-policy returns; a relative path is looked up beside this script when it is not in the
 working directory"""
+COMPARISON_COLUMNS = ("comparison", "IQM difference [95% CI]", "P(A > B) [95% CI]", "verdict",
+                      "tail ± MC error", "borderline",
+                      *(f"last {LAST_EVALUATIONS}: {c}" for c in ("IQM difference [95% CI]", "P(A > B) [95% CI]",
+                                                                  "verdict")),
+                      *(f"seeds resampled: {c}" for c in ("IQM difference [95% CI]", "P(A > B) [95% CI]", "verdict")))
+"""report.md's comparison table; "seeds resampled": the cluster bootstrap (`comparisons`)"""
+PER_TASK_COLUMNS = ("comparison", "difference of the means [95% CI]", "P(A > B) [95% CI]", "verdict",
+                    "tail ± MC error", "borderline")
+WIDE_SEEDS = 5
+"""with at most this many seeds on a side, the report says how coarse the cluster bootstrap's intervals are and in
+how many comparisons they are the wider"""
+METRIC_TITLES = {"IQM": "IQM (higher is better)", "Mean": "Mean (higher is better)",
+                 "Median": "Median (higher is better)", "OG": "Optimality gap (lower is better)"}
 
 
+# ---------------------------------------------------------------------------------------------
+# Arguments
+# ---------------------------------------------------------------------------------------------
 @dataclass
 class Args:
     runs: tuple[str, ...] = ("runs/urlb",)
@@ -131,6 +155,9 @@ class Args:
     row in the per-task table and a line in per_task.png; "none" for neither"""
 
 
+# ---------------------------------------------------------------------------------------------
+# Reading the runs
+# ---------------------------------------------------------------------------------------------
 @dataclass
 class RunResult:
     method: str
@@ -190,8 +217,7 @@ def read_run(run_dir: Path, label: str = "") -> RunResult | str:
 
 
 def collect(root: Path, label: str = "") -> tuple[list[RunResult], list[str]]:
-    """Every finished finetuning run under root, and a note for each unfinished one; the lambdas of its HUSD
-    settings go into HUSD_LAMBDAS (so that display() names them)."""
+    """Every finished finetuning run under root, and a note for each unfinished one."""
     if not root.is_dir():
         raise FileNotFoundError(f"--runs {root} is not a folder")
     results, unfinished = [], []
@@ -204,8 +230,21 @@ def collect(root: Path, label: str = "") -> tuple[list[RunResult], list[str]]:
             continue
         r = read_run(cfg_path.parent, label)
         (unfinished if isinstance(r, str) else results).append(r)
-    HUSD_LAMBDAS.update(husd_lambdas(results))
     return results, unfinished
+
+
+def husd_settings(results: list[RunResult]) -> HusdSettings:
+    """{HUSD method: its HusdSetting (lambda)}, read-only, for display(); a method whose runs were trained at
+    different lambdas is an error."""
+    seen: dict[str, set[HusdSetting]] = {}
+    for r in results:
+        if r.mmd_lambda is not None:
+            seen.setdefault(r.method, set()).add(HusdSetting(r.mmd_lambda))
+    mixed = {m: sorted(s.mmd_lambda for s in v) for m, v in seen.items() if len(v) > 1}
+    if mixed:
+        raise ValueError(f"runs of one exp_name at different --mmd-lambda: {mixed}; give each setting its own "
+                         "exp_name (tools/sweep.py --exp-name-suffix _lam<value>)")
+    return MappingProxyType({m: next(iter(v)) for m, v in seen.items()})
 
 
 def build_matrices(results: list[RunResult], expert_table: str, allow_missing: bool
@@ -273,11 +312,28 @@ def score_matrices(results: list[RunResult], kept: dict[str, list[int]], tasks: 
     return {m: np.array([[score(by[(m, t, s)]) for t in tasks] for s in seeds]) / expert for m, seeds in kept.items()}
 
 
-def is_husd(method: str) -> bool:
-    """A HUSD setting: an exp_name starting with FOCUS (husd_ddpg, husd_ddpg_lam1000, ...)."""
-    return method.partition(" (")[0].startswith(FOCUS)
+def random_reference(a: Args, tasks: list[str]) -> dict[str, dict]:
+    """The uniform random policy's return on each of `tasks` that --random-returns has ({task: {episodes, mean,
+    se}}), {} with "none"."""
+    if a.random_returns == "none":
+        return {}
+    path = Path(a.random_returns)
+    if not path.is_absolute() and not path.exists():
+        path = Path(__file__).resolve().parent.parent / path
+    if not path.is_file():
+        raise FileNotFoundError(f"--random-returns {a.random_returns}: no such file; allowed: the JSON that "
+                                "results/urlb_random/measure.py writes, or none")
+    try:
+        rows = json.loads(path.read_text())
+        return {t: {k: float(rows[t][k]) for k in ("episodes", "mean", "se")} for t in tasks if t in rows}
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ValueError(f"--random-returns {a.random_returns}: not the JSON of results/urlb_random/measure.py "
+                         f"({{task: {{episodes, mean, se, ...}}}}): {e!r}") from None
 
 
+# ---------------------------------------------------------------------------------------------
+# The paper's rows and the pairs compared
+# ---------------------------------------------------------------------------------------------
 def paper_key(method: str) -> str:
     """The method's row in the paper's tables: every HUSD setting is the paper's HUSD."""
     return FOCUS if is_husd(method) else method
@@ -286,47 +342,6 @@ def paper_key(method: str) -> str:
 def paper_name(method: str) -> str:
     """The name of the method's row in the paper ("HUSD" for every HUSD setting)."""
     return DISPLAY_NAMES.get(paper_key(method.partition(" (")[0]), method)
-
-
-def husd_lambdas(results: list[RunResult]) -> dict[str, float]:
-    """{HUSD method: its lambda}; a method whose runs were trained at different lambdas is an error."""
-    seen: dict[str, set[float]] = {}
-    for r in results:
-        if r.mmd_lambda is not None:
-            seen.setdefault(r.method, set()).add(r.mmd_lambda)
-    mixed = {m: sorted(v) for m, v in seen.items() if len(v) > 1}
-    if mixed:
-        raise ValueError(f"runs of one exp_name at different --mmd-lambda: {mixed}; give each setting its own "
-                         "exp_name (tools/sweep.py --exp-name-suffix _lam<value>)")
-    return {m: next(iter(v)) for m, v in seen.items()}
-
-
-def display(method: str) -> str:
-    """A method's name in tables and figures: DISPLAY_NAMES of its exp_name, a HUSD setting named by its lambda
-    (HUSD_LAMBDAS), its --labels label kept. A suffixed setting at the lambda of another setting (husd_ddpg_lam15
-    beside husd_ddpg at 15) is named by its exp_name too, so that no two rows share a name."""
-    name, sep, label = method.partition(" (")
-    if method in HUSD_LAMBDAS:
-        lam = HUSD_LAMBDAS[method]
-        twin = any(m != method and m.partition(" (")[2] == label and v == lam and m.partition(" (")[0] < name
-                   for m, v in HUSD_LAMBDAS.items())
-        shown = f"HUSD (λ={lam:g}, {name})" if twin else f"HUSD (λ={lam:g})"
-    else:
-        shown = DISPLAY_NAMES.get(name, name)
-    return shown + (f" ({label}" if sep else "")
-
-
-def by_name(methods) -> list[str]:
-    """Methods in DISPLAY_NAMES order (others after them, alphabetically; the HUSD settings first, husd_ddpg
-    before the suffixed ones), a label's methods together."""
-    known = list(DISPLAY_NAMES)
-
-    def key(m: str):
-        name, _, label = m.partition(" (")
-        rank = 0 if is_husd(m) else known.index(name) if name in known else len(known)
-        return (label, rank, name != FOCUS, name)
-
-    return sorted(methods, key=key)
 
 
 def comparison_pairs(methods, labels: tuple[str, ...] = ()) -> list[tuple[str, str]]:
@@ -343,6 +358,9 @@ def comparison_pairs(methods, labels: tuple[str, ...] = ()) -> list[tuple[str, s
     return pairs + [(m, CONTROL) for m in methods if CONTROL in methods and m != CONTROL and m not in focus]
 
 
+# ---------------------------------------------------------------------------------------------
+# Statistics: comparisons, aggregates, the paper's order, learning curves
+# ---------------------------------------------------------------------------------------------
 def snapshot_blocks(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str]
                     ) -> dict[str, list[list[int]]]:
     """{method: its blocks of task columns for the cluster bootstrap}: two tasks are in one block when a kept seed's
@@ -375,15 +393,15 @@ def snapshot_blocks(results: list[RunResult], kept: dict[str, list[int]], tasks:
 
 
 def comparisons(finals: dict[str, np.ndarray], lasts: dict[str, np.ndarray], pairs: list[tuple[str, str]],
-                tasks: list[str], reps: int, seed: int, blocks: dict[str, list[list[int]]] | None = None
-                ) -> list[dict]:
+                tasks: list[str], reps: int, seed: int, settings: HusdSettings,
+                blocks: dict[str, list[list[int]]] | None = None) -> list[dict]:
     """Every pair by the verdict rule on the final scores and on the mean of the last evaluations, each with its
     tail probability (`verdicts.tail`); on the final scores by the cluster bootstrap over each method's `blocks`
     (snapshot_blocks; default: one block of every task, a seed's runs all kept together), flagged where its verdict
     differs; and per task the difference of the final means with its standard error and the verdict rule on that
     task's final scores alone (`by_rule`: the difference of the means, P(A > B), their intervals over runs, the
-    verdict, its tail). Each pair is seeded on its own, so its intervals do not change when other methods join the
-    report."""
+    verdict, its tail). A pair is named by display() with the HUSD `settings`. Each pair is seeded on its own, so its
+    intervals do not change when other methods join the report."""
     out = []
     for a, b in pairs:
         final = verdicts.compare(finals[a], finals[b], reps, seed, tails=True)
@@ -396,10 +414,22 @@ def comparisons(finals: dict[str, np.ndarray], lasts: dict[str, np.ndarray], pai
                         "by_rule": verdicts.compare(finals[a][:, [i]], finals[b][:, [i]], reps, seed, "mean",
                                                     tails=True)}
                     for i, t in enumerate(tasks)}
-        out.append({"name": f"{display(a)} vs {display(b)}", "a": a, "b": b, "final": final, "last_mean": last,
-                    "verdicts_differ": final["verdict"] != last["verdict"], "cluster": cluster,
+        out.append({"name": f"{display(a, settings)} vs {display(b, settings)}", "a": a, "b": b, "final": final,
+                    "last_mean": last, "verdicts_differ": final["verdict"] != last["verdict"], "cluster": cluster,
                     "cluster_differs": final["verdict"] != cluster["verdict"], "per_task": per_task})
     return out
+
+
+def mean_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float | None]:
+    """verdicts.mean_difference with None for the standard error a side with one run does not have (JSON has no
+    nan)."""
+    d, se = verdicts.mean_difference(a, b)
+    return d, None if math.isnan(se) else se
+
+
+def distinct_resamples(n: int) -> int:
+    """The number of distinct resamples (multisets) of n seeds drawn with replacement: C(2n - 1, n)."""
+    return math.comb(2 * n - 1, n)
 
 
 def paper_order(finals: dict[str, np.ndarray], tasks: list[str], expert_table: str) -> dict[str, dict]:
@@ -450,26 +480,25 @@ def aggregates(matrices: dict[str, np.ndarray], reps: int, seed: int) -> dict[st
     return out
 
 
-def random_reference(a: Args, tasks: list[str]) -> dict[str, dict]:
-    """The uniform random policy's return on each of `tasks` that --random-returns has ({task: {episodes, mean,
-    se}}), {} with "none"."""
-    if a.random_returns == "none":
-        return {}
-    path = Path(a.random_returns)
-    if not path.is_absolute() and not path.exists():
-        path = Path(__file__).resolve().parent.parent / path
-    if not path.is_file():
-        raise FileNotFoundError(f"--random-returns {a.random_returns}: no such file; allowed: the JSON that "
-                                "results/urlb_random/measure.py writes, or none")
-    try:
-        rows = json.loads(path.read_text())
-        return {t: {k: float(rows[t][k]) for k in ("episodes", "mean", "se")} for t in tasks if t in rows}
-    except (json.JSONDecodeError, KeyError, TypeError) as e:
-        raise ValueError(f"--random-returns {a.random_returns}: not the JSON of results/urlb_random/measure.py "
-                         f"({{task: {{episodes, mean, se, ...}}}}): {e!r}") from None
+def learning_curves(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str], expert_table: str
+                    ) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray, int]]:
+    """{(method, task): (frames, mean, standard error, seeds)} of the normalised evaluation return, over the
+    frames that every kept seed evaluated."""
+    out = {}
+    for m in sorted(kept):
+        for t in tasks:
+            runs = [r for r in results if r.method == m and r.task == t and r.seed in kept[m]]
+            frames = sorted(set.intersection(*(set(r.curve) for r in runs)))
+            v = np.array([[r.curve[f] for f in frames] for r in runs]) / urlb_env.expert_score(t, expert_table)
+            se = v.std(0, ddof=1) / math.sqrt(len(runs)) if len(runs) > 1 else np.full(len(frames), np.nan)
+            out[(m, t)] = (np.array(frames), v.mean(0), se, len(runs))
+    return out
 
 
-def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str],
+# ---------------------------------------------------------------------------------------------
+# Tables and text of report.md
+# ---------------------------------------------------------------------------------------------
+def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str], settings: HusdSettings,
                    random: dict[str, dict] | None = None) -> list[str]:
     """Table 4 style: each method's final return per task (mean ± standard error over seeds), the paper's row
     under each method, and last the uniform random policy's return (mean ± standard error over its episodes)."""
@@ -481,7 +510,7 @@ def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: 
             v = np.array([r.final_return for r in results if r.method == m and r.task == t and r.seed in kept[m]])
             se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else float("nan")
             cells.append(f"{v.mean():.0f} ± {se:.0f}" if len(v) > 1 else f"{v.mean():.0f}")
-        lines.append(f"| {display(m)} | " + " | ".join(cells) + " |")
+        lines.append(f"| {display(m, settings)} | " + " | ".join(cells) + " |")
         ref = PAPER_TABLE4.get(paper_key(m))
         if ref and not any(paper_key(x) == paper_key(m) for x in done):  # the paper's row once per method
             cells = ["?" if ref[t] is None else f"{ref[t][0]:.0f} ± {ref[t][1]:.0f}" for t in tasks]
@@ -494,30 +523,16 @@ def per_task_table(results: list[RunResult], kept: dict[str, list[int]], tasks: 
     return lines
 
 
-def aggregates_section(aggs: dict, kept: dict[str, list[int]]) -> list[str]:
+def aggregates_section(aggs: dict, kept: dict[str, list[int]], settings: HusdSettings) -> list[str]:
     lines = ["## Aggregates (highest IQM first)", "",
              "| method | seeds | IQM | Mean | Median | OG (lower is better) | paper IQM | paper OG |",
              "|---|---|---|---|---|---|---|---|"]
-    for m in by_iqm(aggs):
+    for m in by_iqm(aggs, settings):
         cells = " | ".join(f"{aggs[m][k][0]:.3f} [{aggs[m][k][1]:.3f}, {aggs[m][k][2]:.3f}]" for k in METRICS)
         ref = PAPER_AGGREGATES.get(paper_key(m), {})
-        lines.append(f"| {display(m)} | {len(kept[m])} | {cells} | {ref.get('IQM', '-')} | {ref.get('OG', '-')} |")
+        lines.append(f"| {display(m, settings)} | {len(kept[m])} | {cells} | {ref.get('IQM', '-')} | "
+                     f"{ref.get('OG', '-')} |")
     return [*lines, ""]
-
-
-COMPARISON_COLUMNS = ("comparison", "IQM difference [95% CI]", "P(A > B) [95% CI]", "verdict",
-                      "tail ± MC error", "borderline",
-                      *(f"last {LAST_EVALUATIONS}: {c}" for c in ("IQM difference [95% CI]", "P(A > B) [95% CI]",
-                                                                  "verdict")),
-                      *(f"seeds resampled: {c}" for c in ("IQM difference [95% CI]", "P(A > B) [95% CI]", "verdict")))
-"""report.md's comparison table; "seeds resampled": the cluster bootstrap (`comparisons`)"""
-
-
-def mean_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float | None]:
-    """verdicts.mean_difference with None for the standard error a side with one run does not have (JSON has no
-    nan)."""
-    d, se = verdicts.mean_difference(a, b)
-    return d, None if math.isnan(se) else se
 
 
 def difference_cell(d: float, se: float | None) -> str:
@@ -548,10 +563,6 @@ def comparison_cells(c: dict) -> dict[str, str]:
     return dict(zip(COMPARISON_COLUMNS, values, strict=True))
 
 
-PER_TASK_COLUMNS = ("comparison", "difference of the means [95% CI]", "P(A > B) [95% CI]", "verdict",
-                    "tail ± MC error", "borderline")
-
-
 def per_task_cells(c: dict) -> dict[str, dict[str, str]]:
     """{"A vs B on TASK": cells} of one comparison: the verdict rule on each task's final scores alone, as
     report.md's per-task verdict table writes them (the docs quote them)."""
@@ -564,21 +575,11 @@ def per_task_cells(c: dict) -> dict[str, dict[str, str]]:
     return out
 
 
-def distinct_resamples(n: int) -> int:
-    """The number of distinct resamples (multisets) of n seeds drawn with replacement: C(2n - 1, n)."""
-    return math.comb(2 * n - 1, n)
-
-
-WIDE_SEEDS = 5
-"""with at most this many seeds on a side, the report says how coarse the cluster bootstrap's intervals are and in
-how many comparisons they are the wider"""
-
-
 def cluster_text(comps: list[dict], tasks: list[str], kept: dict[str, list[int]],
-                 blocks: dict[str, list[list[int]]]) -> str:
+                 blocks: dict[str, list[list[int]]], settings: HusdSettings) -> str:
     """report.md's paragraph on the 'seeds resampled' columns."""
     methods = by_name({m for c in comps for m in (c["a"], c["b"])})
-    split = [f"{display(m)}: " + " | ".join(", ".join(tasks[i] for i in blk) for blk in blocks[m])
+    split = [f"{display(m, settings)}: " + " | ".join(", ".join(tasks[i] for i in blk) for blk in blocks[m])
              for m in methods if len(blocks[m]) > 1]
     differ = [c["name"] for c in comps if c["cluster_differs"]]
     fewest = min(len(kept[m]) for m in methods)
@@ -627,15 +628,15 @@ def tail_text(comps: list[dict], reps: int) -> str:
 
 
 def comparisons_section(comps: list[dict], tasks: list[str], kept: dict[str, list[int]],
-                        blocks: dict[str, list[list[int]]], reps: int) -> list[str]:
+                        blocks: dict[str, list[list[int]]], reps: int, settings: HusdSettings) -> list[str]:
     if not comps:
         return []
     differ = [c["name"] for c in comps if c["verdicts_differ"]]
     lines = ["## Comparisons", "", f"Verdict rule: {verdicts.RULE} A vs B: the difference is A - B. The protocol's "
              f"score is each run's final evaluation; the 'last {LAST_EVALUATIONS}' columns score each run by the mean "
              f"of its last {LAST_EVALUATIONS} evaluations instead (a robustness check). Verdicts that differ between "
-             f"the two: {'; '.join(differ) if differ else 'none'}.", "", cluster_text(comps, tasks, kept, blocks),
-             "", tail_text(comps, reps), "",
+             f"the two: {'; '.join(differ) if differ else 'none'}.", "",
+             cluster_text(comps, tasks, kept, blocks, settings), "", tail_text(comps, reps), "",
              "| " + " | ".join(COMPARISON_COLUMNS) + " |", "|" + "---|" * len(COMPARISON_COLUMNS)]
     lines += ["| " + " | ".join(comparison_cells(c).values()) + " |" for c in comps]
     lines += ["", "### Per task: difference of the final means ± its standard error", "",
@@ -651,7 +652,7 @@ def comparisons_section(comps: list[dict], tasks: list[str], kept: dict[str, lis
     return [*lines, ""]
 
 
-def paper_section(paper: dict[str, dict]) -> list[str]:
+def paper_section(paper: dict[str, dict], settings: HusdSettings) -> list[str]:
     rows = {t: v for t, v in paper.items() if len(v["paper"]) > 1}
     if not rows:
         return []
@@ -661,7 +662,7 @@ def paper_section(paper: dict[str, dict]) -> list[str]:
              "the pairs of these methods, how many the two order alike.", "",
              "| task | here | the paper | pairs in the same order |", "|---|---|---|---|"]
     for t, v in rows.items():
-        ours = ", ".join(f"{display(m)} {x:.3f}" for m, x in v["ours"])
+        ours = ", ".join(f"{display(m, settings)} {x:.3f}" for m, x in v["ours"])
         theirs = ", ".join(f"{paper_name(m)} {x:.3f}" for m, x in v["paper"])
         lines.append(f"| {t} | {ours} | {theirs} | {v['pairs_same_order'][0]} of {v['pairs_same_order'][1]} |")
     focus = [(t, f) for t, v in rows.items() for f in v["focus"] if f["paper"] is not None]
@@ -669,11 +670,34 @@ def paper_section(paper: dict[str, dict]) -> list[str]:
         lines += ["", "HUSD against each method, difference of the normalised means ± its standard error, here and in "
                   "the paper (every HUSD setting here against the paper's HUSD):", "",
                   "| task | comparison | here | the paper | order |", "|---|---|---|---|---|"]
-        lines += [f"| {t} | {display(f['a'])} vs {display(f['b'])} | {difference_cell(*f['ours'])} | "
-                  f"{f['paper'][0]:+.3f} ± {f['paper'][1]:.3f} | {f['order']} |" for t, f in focus]
+        lines += [f"| {t} | {display(f['a'], settings)} vs {display(f['b'], settings)} | "
+                  f"{difference_cell(*f['ours'])} | {f['paper'][0]:+.3f} ± {f['paper'][1]:.3f} | {f['order']} |"
+                  for t, f in focus]
     return [*lines, ""]
 
 
+def curves_table(curves: dict, tasks: list[str], settings: HusdSettings) -> list[str]:
+    methods = by_name({m for m, _ in curves})
+    lines = []
+    for t in tasks:
+        frames = sorted({int(f) for m in methods for f in curves[(m, t)][0]})
+        lines += [f"### {t}", "", "| frame | " + " | ".join(display(m, settings) for m in methods) + " |",
+                  "|" + "---|" * (len(methods) + 1)]
+        for f in frames:
+            cells = []
+            for m in methods:
+                fr, mean, se, _ = curves[(m, t)]
+                i = np.flatnonzero(fr == f)
+                cells.append("" if not len(i) else f"{mean[i[0]]:.3f}" + ("" if np.isnan(se[i[0]]) else
+                                                                          f" ± {se[i[0]]:.3f}"))
+            lines.append(f"| {f:,} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+# ---------------------------------------------------------------------------------------------
 def caption_text(label: str, caption: str, width_in: float) -> tuple[str, int]:
     """The label and caption wrapped to a figure `width_in` inches wide at font size 8, and its number of lines."""
     text = "\n".join(textwrap.wrap(" ".join(filter(None, [label, caption])), int(width_in * 15)))
@@ -692,22 +716,18 @@ def hide_unused(axes, n_used: int) -> None:
         ax.axis("off")
 
 
-def by_iqm(aggs: dict[str, dict[str, list[float]]]) -> list[str]:
+def by_iqm(aggs: dict[str, dict[str, list[float]]], settings: HusdSettings) -> list[str]:
     """Methods from the highest IQM to the lowest (ties by name)."""
-    return sorted(aggs, key=lambda m: (-aggs[m]["IQM"][0], display(m)))
+    return sorted(aggs, key=lambda m: (-aggs[m]["IQM"][0], display(m, settings)))
 
 
-METRIC_TITLES = {"IQM": "IQM (higher is better)", "Mean": "Mean (higher is better)",
-                 "Median": "Median (higher is better)", "OG": "Optimality gap (lower is better)"}
-
-
-def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> None:
+def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str, settings: HusdSettings) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    methods = by_iqm(aggs)[::-1]  # bottom to top: the highest IQM on top
+    methods = by_iqm(aggs, settings)[::-1]  # bottom to top: the highest IQM on top
     colours = {m: f"C{i}" for i, m in enumerate(by_name(aggs))}
     width = 3.2 * len(METRICS)
     marked = [m for m in methods if paper_key(m) in PAPER_AGGREGATES]
@@ -717,6 +737,7 @@ def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> Non
                    if marked else ""))
     text, lines = caption_text(label, caption, width)
     height = 0.5 * len(methods) + 1.3 + 0.18 * lines
+    names = [display(m, settings) for m in methods]
     fig, axes = plt.subplots(1, len(METRICS), figsize=(width, height), squeeze=False)
     for ax, name in zip(axes[0], METRICS, strict=True):
         for i, m in enumerate(methods):
@@ -725,7 +746,7 @@ def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> Non
             ax.plot([p, p], [i - 0.3, i + 0.3], color="black")
             if name in PAPER_AGGREGATES.get(paper_key(m), {}):
                 ax.plot(PAPER_AGGREGATES[paper_key(m)][name], i, "D", ms=6, mfc="none", mec="black")
-        ax.set_yticks(range(len(methods)), [display(m) for m in methods] if name == METRICS[0] else [""] * len(methods))
+        ax.set_yticks(range(len(methods)), names if name == METRICS[0] else [""] * len(methods))
         ax.set_ylim(-0.6, len(methods) - 0.4)
         ax.set_title(METRIC_TITLES[name], fontsize=10)
         ax.set_xlabel("expert-normalised score")
@@ -735,41 +756,8 @@ def plot(aggs: dict[str, dict[str, list[float]]], path: Path, label: str) -> Non
     plt.close(fig)
 
 
-def learning_curves(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str], expert_table: str
-                    ) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray, int]]:
-    """{(method, task): (frames, mean, standard error, seeds)} of the normalised evaluation return, over the
-    frames that every kept seed evaluated."""
-    out = {}
-    for m in sorted(kept):
-        for t in tasks:
-            runs = [r for r in results if r.method == m and r.task == t and r.seed in kept[m]]
-            frames = sorted(set.intersection(*(set(r.curve) for r in runs)))
-            v = np.array([[r.curve[f] for f in frames] for r in runs]) / urlb_env.expert_score(t, expert_table)
-            se = v.std(0, ddof=1) / math.sqrt(len(runs)) if len(runs) > 1 else np.full(len(frames), np.nan)
-            out[(m, t)] = (np.array(frames), v.mean(0), se, len(runs))
-    return out
-
-
-def curves_table(curves: dict, tasks: list[str]) -> list[str]:
-    methods = by_name({m for m, _ in curves})
-    lines = []
-    for t in tasks:
-        frames = sorted({int(f) for m in methods for f in curves[(m, t)][0]})
-        lines += [f"### {t}", "", "| frame | " + " | ".join(map(display, methods)) + " |",
-                  "|" + "---|" * (len(methods) + 1)]
-        for f in frames:
-            cells = []
-            for m in methods:
-                fr, mean, se, _ = curves[(m, t)]
-                i = np.flatnonzero(fr == f)
-                cells.append("" if not len(i) else f"{mean[i[0]]:.3f}" + ("" if np.isnan(se[i[0]]) else
-                                                                          f" ± {se[i[0]]:.3f}"))
-            lines.append(f"| {f:,} | " + " | ".join(cells) + " |")
-        lines.append("")
-    return lines
-
-
-def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_table: str) -> None:
+def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_table: str, settings: HusdSettings
+                ) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -788,7 +776,8 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
         for i, m in enumerate(methods):
             frames, mean, se, n = curves[(m, t)]
             seeds = f"{n} seed" + ("s" if n != 1 else "")
-            line, = ax.plot(frames / 1000, mean, marker="o", ms=3, color=f"C{i}", label=f"{display(m)} ({seeds})")
+            line, = ax.plot(frames / 1000, mean, marker="o", ms=3, color=f"C{i}",
+                            label=f"{display(m, settings)} ({seeds})")
             if n > 1:
                 ax.fill_between(frames / 1000, mean - se, mean + se, color=line.get_color(), alpha=0.2)
         ax.set_title(t, fontsize=10)
@@ -806,7 +795,8 @@ def plot_curves(curves: dict, tasks: list[str], path: Path, label: str, expert_t
 
 
 def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: list[str], path: Path, label: str,
-                  expert_table: str, order: list[str], random: dict[str, dict] | None = None) -> None:
+                  expert_table: str, order: list[str], settings: HusdSettings,
+                  random: dict[str, dict] | None = None) -> None:
     """One panel per task: each method's final normalised return, every seed a dot, mean ± standard error;
     methods in `order`, top to bottom; the random policy's mean return (`random`) a dashed line."""
     import matplotlib
@@ -827,6 +817,7 @@ def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: l
                                 and r.seed in kept[m]]) / urlb_env.expert_score(t, expert_table)
               for m in methods for t in tasks}
     right = max(1.05, 1.05 * max(float(v.max()) for v in scores.values()))  # a run may beat the expert score
+    names = [display(m, settings) for m in methods]
     fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
     for k, t in enumerate(tasks):
         ax = axes[k // cols][k % cols]
@@ -835,7 +826,7 @@ def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: l
             ax.plot(v, np.full(len(v), i), "o", ms=3, color=colours[m], alpha=0.5)
             se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
             ax.errorbar(v.mean(), i, xerr=se, fmt="o", ms=6, color=colours[m], capsize=3)
-        ax.set_yticks(range(len(methods)), [display(m) for m in methods] if k % cols == 0 else [""] * len(methods))
+        ax.set_yticks(range(len(methods)), names if k % cols == 0 else [""] * len(methods))
         ax.set_ylim(-0.6, len(methods) - 0.4)
         ax.set_xlim(0, right)
         ax.axvline(1.0, color="grey", lw=0.8, ls=":")
@@ -851,6 +842,158 @@ def plot_per_task(results: list[RunResult], kept: dict[str, list[int]], tasks: l
     plt.close(fig)
 
 
+# ---------------------------------------------------------------------------------------------
+# Writing a report
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Analysis:
+    """What one report computes from its runs (`analyse`), before anything is written."""
+    results: list[RunResult]
+    settings: HusdSettings
+    kept: dict[str, list[int]]
+    """method -> the seeds it keeps (build_matrices)"""
+    tasks: list[str]
+    notes: list[str]
+    """what build_matrices dropped"""
+    aggs: dict[str, dict[str, list[float]]]
+    blocks: dict[str, list[list[int]]]
+    comps: list[dict]
+    paper: dict[str, dict]
+    curves: dict
+    random: dict[str, dict]
+    """the random policy's returns on the report's tasks"""
+
+
+def analyse(results: list[RunResult], a: Args, random: dict[str, dict], settings: HusdSettings) -> Analysis:
+    """The numbers of the report of these runs: its matrices' aggregates, the comparisons (on both scores and by the
+    cluster bootstrap), the paper's order and the learning curves; `random` the random policy's returns
+    (random_reference), kept for the report's tasks."""
+    matrices, kept, tasks, notes = build_matrices(results, a.expert_table, a.allow_missing)
+    aggs = aggregates(matrices, a.reps, a.seed)
+    lasts = score_matrices(results, kept, tasks, a.expert_table, last_mean_score)
+    blocks = snapshot_blocks(results, kept, tasks)
+    comps = comparisons(matrices, lasts, comparison_pairs(kept, a.labels), tasks, a.reps, a.seed, settings, blocks)
+    paper = paper_order(matrices, tasks, a.expert_table)
+    curves = learning_curves(results, kept, tasks, a.expert_table)
+    return Analysis(results, settings, kept, tasks, notes, aggs, blocks, comps, paper, curves,
+                    {t: random[t] for t in tasks if t in random})
+
+
+def comparisons_json(an: Analysis, a: Args, scope: str, mmd: tuple[dict, list[str]] | None) -> dict:
+    """comparisons.json of a report: the rule and the settings, the methods' names (and the HUSD settings' lambdas),
+    the cluster blocks, every comparison, the paper's order, the MMD share against the finetuning and the random
+    policy's returns."""
+    kept, tasks, settings = an.kept, an.tasks, an.settings
+    husd = [m for m in by_name(kept) if m in settings]
+    return {
+        "rule": verdicts.RULE, "score": "final evaluation return / expert score", "last_evaluations": LAST_EVALUATIONS,
+        "reps": a.reps, "seed": a.seed, "expert_table": a.expert_table, "runs": list(roots(a)),
+        **({"scope": scope} if scope else {}),
+        "tasks": tasks, "display_names": {m: display(m, settings) for m in by_name(kept)},
+        **({"husd_lambdas": {m: settings[m].mmd_lambda for m in husd}} if husd else {}),
+        "clusters": {m: [[tasks[i] for i in blk] for blk in an.blocks[m]] for m in by_name(kept)},
+        "comparisons": an.comps, "paper": an.paper, **({"mmd_share": mmd[0]} if mmd and mmd[0]["runs"] else {}),
+        **({"random_policy": an.random} if an.random else {})}
+
+
+def figure_label(a: Args, scope: str) -> str:
+    """The note under a report's title and on its figures: --label, and "Walker only." in a domain's report."""
+    return " ".join(filter(None, [a.label, f"{scope.capitalize()} only." if scope not in ("", "all") else ""]))
+
+
+def report_lines(an: Analysis, a: Args, unfinished: list[str], scope: str, domains: dict[str, dict] | None,
+                 mmd: tuple[dict, list[str]] | None) -> list[str]:
+    """report.md: what it covers, the links to runs.md and the domain reports, then its sections."""
+    results, kept, tasks, settings = an.results, an.kept, an.tasks, an.settings
+    where = {"": "", "all": " over all tasks"}.get(scope, f": {scope}")
+    label = figure_label(a, scope)
+    lines = [f"# URLB finetuning: aggregates and comparisons{where}", ""] + ([f"**{label}**", ""] if label else []) + [
+        f"Generated by `{command(a)}`: {len(results)} finished runs, "
+        f"{results[0].frames:,} finetuning frames each, final evaluation return / expert score ({a.expert_table} "
+        f"table), {len(tasks)} task(s): {', '.join(tasks)}. 95% stratified-bootstrap intervals, {a.reps:,} "
+        f"replications. The paper's numbers (2M pretraining, 100k finetuning, 12 seeds, 12 tasks) are beside "
+        "ours; they are comparable only when the budgets and tasks are the same.", ""]
+    if scope in ("", "all"):
+        lines += [urlb_costs.RUNS_LINK, ""]
+    if domains:
+        lines += ["## Per domain", "", "Each domain's own report (its aggregates, comparisons and verdicts over its "
+                  "tasks, the paper beside it, per task, curves): " + ", ".join(f"[{d}]({d}/report.md)"
+                                                                                for d in domains) + ".", ""]
+    lines += [*aggregates_section(an.aggs, kept, settings),
+              *comparisons_section(an.comps, tasks, kept, an.blocks, a.reps, settings),
+              *paper_section(an.paper, settings),
+              *(urlb_mmd_outcome.mmd_section(*mmd, up="" if scope in ("", "all") else "../") if mmd else []),
+              "## Per task (final return, mean ± standard error over seeds)", "",
+              *per_task_table(results, kept, tasks, settings, an.random), ""]
+    if an.notes or unfinished:
+        lines += ["## Left out", "", *[f"- {n}" for n in an.notes], *[f"- {u}" for u in unfinished], ""]
+    return lines
+
+
+def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: Path, random: dict[str, dict],
+                 settings: HusdSettings, scope: str = "", domains: dict[str, dict] | None = None,
+                 mmd: tuple[dict, list[str]] | None = None) -> dict:
+    """The report of these runs into `out` (every output file); `random` the random policy's returns
+    (random_reference), `settings` the HUSD settings (husd_settings), `scope` names the domain or "all" when the
+    runs span several domains, `domains` the per-domain aggregates that the all-task report links to, `mmd` the MMD
+    share of the HUSD pretraining runs against their finetuning (urlb_mmd_outcome.write_shares: mmd_outcome, and the
+    runs without a logged share)."""
+    an = analyse(results, a, random, settings)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "aggregates.json").write_text(json.dumps(an.aggs, indent=2) + "\n")
+    (out / "comparisons.json").write_text(json.dumps(comparisons_json(an, a, scope, mmd), indent=2) + "\n")
+    lines = report_lines(an, a, unfinished, scope, domains, mmd)
+    (out / "report.md").write_text("\n".join(lines))
+    (out / "per_task.md").write_text("\n".join(per_task_table(results, an.kept, an.tasks, settings, an.random)) + "\n")
+    (out / "curves.md").write_text("\n".join([
+        "# Learning curves", "", f"Generated by `{command(a)}`: normalised evaluation return (return / expert "
+        f"score, {a.expert_table} table) at each evaluation frame, mean ± standard error over seeds.", "",
+        *curves_table(an.curves, an.tasks, settings)]))
+    label = figure_label(a, scope)
+    plot(an.aggs, out / "aggregates.png", label, settings)
+    plot_curves(an.curves, an.tasks, out / "curves.png", label, a.expert_table, settings)
+    plot_per_task(results, an.kept, an.tasks, out / "per_task.png", label, a.expert_table, by_iqm(an.aggs, settings),
+                  settings, an.random)
+    print("\n".join(lines))
+    return an.aggs
+
+
+def write_domains(results: list[RunResult], unfinished: list[str], a: Args, out: Path, random: dict[str, dict],
+                  settings: HusdSettings, domains: list[str], mmd: tuple[dict, list[str]]) -> dict:
+    """Runs that span several domains: one full report per domain in OUT/<domain>/, and the one over all tasks in
+    OUT (its aggregates returned); with --allow-missing, when no method has finished every task yet, OUT/report.md
+    says why and links the domain reports (write_domains_only), and {} is returned."""
+    per_domain = {}
+    for d in domains:
+        runs = [r for r in results if urlb_env.domain_of(r.task) == d]
+        per_domain[d] = write_report(runs, [u for u in unfinished if f"/{d}_" in u or f"/{d}/" in u], a, out / d,
+                                     random, settings, scope=d, mmd=urlb_mmd_outcome.mmd_of_domain(*mmd, d))
+    try:
+        return write_report(results, unfinished, a, out, random, settings, scope="all", domains=per_domain, mmd=mmd)
+    except ValueError as e:
+        if not a.allow_missing or "on every task" not in str(e):
+            raise
+        write_domains_only(out, a, domains, str(e))
+        return {}
+
+def write_domains_only(out: Path, a: Args, domains: list[str], why: str) -> None:
+    """OUT/report.md when no method has finished every task of every domain yet: the reason and the links."""
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("aggregates.json", "comparisons.json", "per_task.md", "curves.md", "aggregates.png", "curves.png",
+                  "per_task.png"):
+        (out / stale).unlink(missing_ok=True)  # an all-task report of fewer runs would be misread as current
+    lines = ["# URLB finetuning: aggregates and comparisons", ""] + ([f"**{a.label}**", ""] if a.label else []) + [
+        f"Generated by `{command(a)}`. No report over all tasks: {why}.", "",
+        urlb_costs.RUNS_LINK, "",
+        "## Per domain", "",
+        *[f"- [{d}]({d}/report.md)" for d in domains], ""]
+    (out / "report.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------------------------
 def command(a: Args) -> str:
     parts = ["python -m tools.urlb_report --runs", *roots(a)]
     if a.labels:
@@ -874,7 +1017,8 @@ def roots(a: Args) -> tuple[str, ...]:
     return (a.runs,) if isinstance(a.runs, str) else tuple(a.runs)
 
 
-def main(a: Args) -> dict:
+def check_args(a: Args) -> None:
+    """Stop on a bad --reps, --labels or --tasks before anything is read."""
     if a.reps < 1:
         raise ValueError(f"--reps must be >= 1, got {a.reps}")
     if a.labels and len(a.labels) != len(roots(a)):
@@ -882,326 +1026,38 @@ def main(a: Args) -> dict:
     bad = [t for t in a.tasks if t not in urlb_env.TASKS]
     if bad:
         raise ValueError(f"unknown task(s) {bad}; allowed: {', '.join(urlb_env.TASKS)}")
-    random = random_reference(a, list(urlb_env.TASKS))  # a bad --random-returns stops here, before the bootstrap
-    results, unfinished = [], []
-    HUSD_LAMBDAS.clear()
+
+
+def collect_all(a: Args) -> tuple[list[RunResult], list[str], HusdSettings]:
+    """The finished runs under every --runs folder (its methods labelled by --labels) that --tasks and --methods
+    keep, the notes on the unfinished ones, and the HUSD settings of the runs found (husd_settings, each folder's
+    runs checked on their own, a later folder's setting of a method in place of an earlier one's)."""
+    results, unfinished, settings = [], [], {}
     for root, label in zip(roots(a), a.labels or [""] * len(roots(a)), strict=True):
         r, u = collect(Path(root), label)
+        settings |= husd_settings(r)
         results += r
         unfinished += u
     if a.tasks:
         results = [r for r in results if r.task in a.tasks]
     if a.methods:
         results = [r for r in results if r.method.partition(" (")[0] in a.methods]
+    return results, unfinished, MappingProxyType(settings)
+
+
+def main(a: Args) -> dict:
+    """Every output of the report (see the module's docstring); returns the aggregates of the report over all its
+    tasks ({} when, with --allow-missing, there is none yet)."""
+    check_args(a)
+    random = random_reference(a, list(urlb_env.TASKS))  # a bad --random-returns stops here, before the bootstrap
+    results, unfinished, settings = collect_all(a)
     domains = [d for d in urlb_env.DOMAINS if any(urlb_env.domain_of(r.task) == d for r in results)]
-    out = Path(a.out)
-    write_costs(list(map(Path, roots(a))), out, command(a))
-    shares, unlogged = mmd_share(results, a)
-    if shares:
-        urlb_mmd.report(shares, out, urlb_mmd.maze_ratio(urlb_mmd.ROOT / urlb_mmd.MAZE_REFERENCE), pilot=False,
-                        command=command(a))
-    mmd = mmd_outcome(shares, results, a.expert_table)
+    out, run_roots = Path(a.out), [Path(r) for r in roots(a)]
+    urlb_costs.write_costs(run_roots, out, command(a))
+    mmd = urlb_mmd_outcome.write_shares(results, run_roots, out, a.expert_table, command(a))
     if len(domains) < 2:
-        return write_report(results, unfinished, a, out, random, mmd=(mmd, unlogged))
-    # several domains: one full report per domain in OUT/<domain>/, and the one over all tasks in OUT
-    per_domain = {}
-    for d in domains:
-        runs = [r for r in results if urlb_env.domain_of(r.task) == d]
-        per_domain[d] = write_report(runs, [u for u in unfinished if f"/{d}_" in u or f"/{d}/" in u], a, out / d,
-                                     random, scope=d, mmd=mmd_of_domain(mmd, unlogged, d))
-    try:
-        aggs = write_report(results, unfinished, a, out, random, scope="all", domains=per_domain,
-                            mmd=(mmd, unlogged))
-    except ValueError as e:
-        if not a.allow_missing or "on every task" not in str(e):
-            raise
-        aggs = {}
-        write_domains_only(out, a, domains, str(e))
-    return aggs
-
-
-NO_CPU = "not recorded"
-"""a run's CPU where its config.json names none (runs made before the scripts recorded it)"""
-
-
-def cpu_kind(cpu: str | None, info: dict | None) -> str:
-    """A CPU as the runs tables name it: from config.json's `cpu_info` (model name, vendor, family, model,
-    stepping), else its `cpu` model name, else NO_CPU."""
-    if info and info.get("vendor"):
-        return (f"{info.get('model_name') or cpu or info['vendor']} ({info['vendor']} "
-                f"{info.get('family')}/{info.get('model')}/{info.get('stepping')})")
-    if info and info.get("processor"):  # a run off Linux: what platform gave
-        return str(info["processor"])
-    return cpu or NO_CPU
-
-
-def run_cpus(cfg: dict) -> list[str]:
-    """The CPUs of a run's processes, the one that began it first, then each resume's that differs."""
-    kinds = [cpu_kind(cfg.get("cpu"), cfg.get("cpu_info"))]
-    for r in cfg.get("resumed_at") or []:
-        if "cpu" in r or "cpu_info" in r:  # older resumes recorded no CPU: nothing to add
-            kind = cpu_kind(r.get("cpu"), r.get("cpu_info"))
-            if kind not in kinds:
-                kinds.append(kind)
-    return kinds
-
-
-def run_costs(roots: list[Path]) -> list[dict]:
-    """Every finished run (done.json) under roots, pretraining and finetuning, whether or not the report uses it:
-    where it is, what it is, the commit that trained it (config.json) and its wall-clock minutes (done.json
-    time_s: evaluations included, the processes of a resumed run summed); a run is named from urlb_mmd.name_base."""
-    rows = []
-    for root in roots:
-        base = urlb_mmd.name_base(root, roots)
-        for done in sorted(root.rglob("done.json")):
-            run = done.parent
-            try:
-                cfg = json.loads((run / "config.json").read_text())
-                fin = json.loads(done.read_text())
-            except (OSError, json.JSONDecodeError) as e:
-                raise ValueError(f"{run}: unreadable config.json or done.json ({e})") from e
-            env_id = str(cfg.get("env_id", "")).lower()
-            if env_id not in urlb_env.TASKS and env_id not in urlb_env.DOMAINS:
-                continue  # not a URLB run (a maze run, say)
-            missing = [k for k in ("exp_name", "seed", "mode") if k not in cfg]
-            if missing or "time_s" not in fin:
-                raise ValueError(f"{run}: config.json lacks {missing} or done.json lacks time_s")
-            name = str(cfg["exp_name"])
-            shown = (f"HUSD (λ={float(cfg['mmd_lambda']):g})" if is_husd(name) and "mmd_lambda" in cfg
-                     else DISPLAY_NAMES.get(name, name))
-            rows.append({"run": str(run.relative_to(base)), "stage": str(cfg["mode"]), "exp_name": name,
-                         "method": shown, "env_id": env_id, "domain": urlb_env.domain_of(env_id),
-                         "seed": int(cfg["seed"]), "frames": fin.get("frames"),
-                         "minutes": round(float(fin["time_s"]) / 60, 1),
-                         "commit": str(cfg.get("git_commit") or "")[:7], "cpu": cfg.get("cpu"),
-                         "cpus": run_cpus(cfg)})
-    return rows
-
-
-def cost_groups(rows: list[dict]) -> list[dict]:
-    """The runs grouped by stage, domain and method (pretraining first, methods in by_name order): how many, the
-    range of their minutes, their hours in all, their commits and CPUs."""
-    groups: dict[tuple, list[dict]] = {}
-    for r in rows:
-        groups.setdefault((r["stage"], r["domain"], r["exp_name"]), []).append(r)
-    order = {m: i for i, m in enumerate(by_name({k[2] for k in groups}))}
-    out = []
-    for (stage, domain, name), rs in sorted(groups.items(), key=lambda kv: (kv[0][0] != "pretrain",
-                                            list(urlb_env.DOMAINS).index(kv[0][1]), order[kv[0][2]])):
-        mins = [r["minutes"] for r in rs]
-        out.append({"stage": stage, "domain": domain, "exp_name": name, "method": rs[0]["method"], "runs": len(rs),
-                    "tasks": sorted({r["env_id"] for r in rs}), "seeds": sorted({r["seed"] for r in rs}),
-                    "minutes_min": min(mins), "minutes_max": max(mins), "hours": round(sum(mins) / 60, 2),
-                    "commits": sorted({r["commit"] for r in rs}),
-                    "cpus": sorted({c for r in rs for c in r["cpus"]}, key=lambda c: (c == NO_CPU, c))})
-    return out
-
-
-RUNS_LINK = "Every finished run under --runs, with the commit that trained it and its minutes: [runs.md](runs.md)."
-"""the line of report.md that points to runs.md"""
-
-
-def minutes_range(g: dict) -> str:
-    lo, hi = f"{g['minutes_min']:.0f}", f"{g['minutes_max']:.0f}"
-    return lo if lo == hi else f"{lo}-{hi}"
-
-
-def write_costs(roots: list[Path], out: Path, cmd: str) -> dict:
-    """OUT/runs.md and OUT/runs.json: every finished run under --runs with its commit, minutes and CPU, and the
-    totals per stage, domain and method."""
-    rows = run_costs(roots)
-    groups = cost_groups(rows)
-    hours = round(sum(r["minutes"] for r in rows) / 60, 2)
-    res = {"command": cmd, "runs": rows, "groups": groups, "hours": hours}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "runs.json").write_text(json.dumps(res, indent=2, ensure_ascii=False) + "\n")
-    lines = ["# Runs and their cost", "", f"Generated by `{cmd}`: every finished run (a `done.json`) under --runs, "
-             "pretraining and finetuning, including the runs the report leaves out. Minutes: `done.json` `time_s` "
-             "(wall clock, evaluations included, the processes of a resumed run summed); commit: `config.json` "
-             "`git_commit`; CPU: `config.json` `cpu_info` (model name, vendor, family/model/stepping), or its `cpu` "
-             f"model name where it has no `cpu_info`, or \"{NO_CPU}\" (runs made before either was recorded); a "
-             "resume on another CPU adds it.", "",
-             "| stage | domain | method | runs | tasks | seeds | minutes per run | hours in all | commits | CPU |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for g in groups:
-        tasks = "-" if g["stage"] == "pretrain" else ", ".join(g["tasks"])
-        lines.append(f"| {g['stage']} | {g['domain']} | {g['method']} | {g['runs']} | {tasks} | "
-                     f"{', '.join(map(str, g['seeds']))} | {minutes_range(g)} | "
-                     f"{g['hours']:.1f} | {', '.join(g['commits'])} | {'; '.join(g['cpus'])} |")
-    lines += ["", f"In all: {len(rows)} runs, {hours:.1f} hours of run time.", "", "## Every run", "",
-              "| run | method | commit | minutes | CPU |", "|---|---|---|---|---|",
-              *[f"| {r['run']} | {r['method']} | {r['commit']} | {r['minutes']:.0f} | {' then '.join(r['cpus'])} |"
-                for r in rows], ""]
-    (out / "runs.md").write_text("\n".join(lines))
-    return res
-
-
-MMD_MIN_RUNS = 4
-"""fewer HUSD pretraining runs with a logged share than this: the relation to finetuning is not computed"""
-
-
-def mmd_share(results: list[RunResult], a: Args) -> tuple[list[urlb_mmd.Share], list[str]]:
-    """The MMD share (urlb_mmd) of every HUSD pretraining run under --runs whose domain the report covers, and
-    the HUSD pretraining runs that logged no scalars.csv (their share is unknown)."""
-    domains = {urlb_env.domain_of(r.task) for r in results}
-    unlogged: list[tuple[str, str]] = []
-    shares = urlb_mmd.find_shares(list(map(Path, roots(a))), unlogged)
-    return ([s for s in shares if urlb_env.domain_of(s.env_id) in domains],
-            [run for run, env_id in unlogged if urlb_env.domain_of(env_id) in domains])
-
-
-def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_table: str) -> dict:
-    """Per HUSD pretraining run with a logged share: its end-of-training ratio and the mean normalised final
-    score of its finetuning runs (the same exp_name and seed, started from its snapshot where both record the
-    folder, every task of its domain that the report covers: a second pretraining of the same seed elsewhere
-    does not take the first one's finetuning); per domain (shares and scores of two domains do not compare),
-    Spearman's rho between the two with its exact permutation p-value when the domain has MMD_MIN_RUNS such
-    runs or more."""
-    rows = []
-    for s in shares:
-        tasks = sorted({r.task for r in results if urlb_env.domain_of(r.task) == s.env_id})
-        mine = {r.task: r.final_return / urlb_env.expert_score(r.task, expert_table) for r in results
-                if r.method == s.exp_name and r.seed == s.seed and r.task in tasks
-                and (r.pretrained_in is None or s.run_dir is None or r.pretrained_in == s.run_dir)}
-        score = float(np.mean([mine[t] for t in tasks])) if tasks and set(mine) == set(tasks) else None
-        rows.append({"run": s.run, "exp_name": s.exp_name, "domain": s.env_id, "seed": s.seed,
-                     "mmd_lambda": s.mmd_lambda, "ratio": round(s.end["ratio"], 6), "tasks": tasks,
-                     "finetune_score": None if score is None else round(score, 6)})
-    out = {"runs": rows, "min_runs": MMD_MIN_RUNS, "domains": {}}
-    for domain in sorted({r["domain"] for r in rows}):  # shares and scores of different domains do not compare
-        pairs = [(r["ratio"], r["finetune_score"]) for r in rows
-                 if r["domain"] == domain and r["finetune_score"] is not None]
-        out["domains"][domain] = {"n": len(pairs)} | (spearman_exact(pairs) if len(pairs) >= MMD_MIN_RUNS else {})
-    return out
-
-
-def spearman_exact(pairs: list[tuple[float, float]]) -> dict:
-    """Spearman's rho of (x, y) pairs and its exact two-sided permutation p-value (None above 8 pairs)."""
-    import itertools
-
-    from scipy.stats import rankdata
-    x, y = (rankdata(v) for v in zip(*pairs, strict=True))
-
-    def rho(yy):
-        return float(np.corrcoef(x, yy)[0, 1])
-
-    r0 = rho(y)
-    perms = [rho(np.array(p)) for p in itertools.permutations(y)] if len(y) <= 8 else None
-    p = None if perms is None else float(np.mean([abs(v) >= abs(r0) - 1e-12 for v in perms]))
-    return {"spearman_rho": round(r0, 6), "p_value": None if p is None else round(p, 6)}
-
-
-def mmd_of_domain(mmd: dict, unlogged: list[str], domain: str) -> tuple[dict, list[str]]:
-    """mmd_outcome's rows and relation for one domain's runs, and the runs of that domain without a share."""
-    return ({"runs": [r for r in mmd["runs"] if r["domain"] == domain], "min_runs": mmd["min_runs"],
-             "domains": {d: rel for d, rel in mmd["domains"].items() if d == domain}},
-            [u for u in unlogged if f"/{domain}/" in f"/{u}"])
-
-
-def mmd_section(mmd: dict, unlogged: list[str], up: str = "") -> list[str]:
-    """The report's MMD section; `up` the path from the report's folder to the one holding mmd_share.md."""
-    if not mmd["runs"] and not unlogged:
-        return []
-    lines = ["## HUSD's MMD term and the finetuning outcome", "",
-             "Per HUSD pretraining run: the MMD term's share of the reward at the end of pretraining (std(lambda "
-             "r_mmd) / std(r_entropy) over the last 10% of its frames" + ("; curves and spreads in "
-             f"[mmd_share.md]({up}mmd_share.md)" if mmd["runs"] else "") + ") and the mean normalised final score of "
-             "its finetuning runs on the report's tasks of its domain.", ""]
-    if mmd["runs"]:
-        lines += ["| run | setting | seed | share | finetuning score |", "|---|---|---|---|---|"]
-        for r in mmd["runs"]:
-            score = "-" if r["finetune_score"] is None else f"{r['finetune_score']:.3f}"
-            lines.append(f"| {r['run']} | HUSD (λ={r['mmd_lambda']:g}) | {r['seed']} | {r['ratio']:.3g} | {score} |")
-        lines.append("")
-    for domain, rel in mmd["domains"].items():  # one relation per domain
-        if "spearman_rho" in rel:
-            p = "not computed (more than 8 runs)" if rel["p_value"] is None else f"{rel['p_value']:.3f}"
-            lines += [f"{domain}: Spearman's rho between the share and the finetuning score over {rel['n']} runs: "
-                      f"{rel['spearman_rho']:+.2f} (exact permutation p = {p}).", ""]
-        else:
-            lines += [f"{domain}: {rel['n']} run(s) with both a share and every finetuning run: the relation is not "
-                      f"computed (it needs {mmd['min_runs']}).", ""]
-    if unlogged:
-        lines += ["Without a logged share (no scalars.csv): " + ", ".join(unlogged) + ".", ""]
-    return lines
-
-
-def write_domains_only(out: Path, a: Args, domains: list[str], why: str) -> None:
-    """OUT/report.md when no method has finished every task of every domain yet: the reason and the links."""
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in ("aggregates.json", "comparisons.json", "per_task.md", "curves.md", "aggregates.png", "curves.png",
-                  "per_task.png"):
-        (out / stale).unlink(missing_ok=True)  # an all-task report of fewer runs would be misread as current
-    lines = ["# URLB finetuning: aggregates and comparisons", ""] + ([f"**{a.label}**", ""] if a.label else []) + [
-        f"Generated by `{command(a)}`. No report over all tasks: {why}.", "",
-        RUNS_LINK, "",
-        "## Per domain", "",
-        *[f"- [{d}]({d}/report.md)" for d in domains], ""]
-    (out / "report.md").write_text("\n".join(lines))
-    print("\n".join(lines))
-
-
-def write_report(results: list[RunResult], unfinished: list[str], a: Args, out: Path, random: dict[str, dict],
-                 scope: str = "", domains: dict[str, dict] | None = None, mmd: tuple[dict, list[str]] | None = None
-                 ) -> dict:
-    """The report of these runs into `out` (every output file); `random` the random policy's returns
-    (random_reference), `scope` names the domain or "all" when the runs span several domains, `domains` the
-    per-domain aggregates that the all-task report links to, `mmd` the MMD share of the HUSD pretraining runs
-    against their finetuning (mmd_outcome, and the runs without a logged share)."""
-    matrices, kept, tasks, notes = build_matrices(results, a.expert_table, a.allow_missing)
-    aggs = aggregates(matrices, a.reps, a.seed)
-    lasts = score_matrices(results, kept, tasks, a.expert_table, last_mean_score)
-    blocks = snapshot_blocks(results, kept, tasks)
-    comps = comparisons(matrices, lasts, comparison_pairs(kept, a.labels), tasks, a.reps, a.seed, blocks)
-    paper = paper_order(matrices, tasks, a.expert_table)
-    curves = learning_curves(results, kept, tasks, a.expert_table)
-    random = {t: random[t] for t in tasks if t in random}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "aggregates.json").write_text(json.dumps(aggs, indent=2) + "\n")
-    (out / "comparisons.json").write_text(json.dumps({
-        "rule": verdicts.RULE, "score": "final evaluation return / expert score", "last_evaluations": LAST_EVALUATIONS,
-        "reps": a.reps, "seed": a.seed, "expert_table": a.expert_table, "runs": list(roots(a)),
-        **({"scope": scope} if scope else {}),
-        "tasks": tasks, "display_names": {m: display(m) for m in by_name(kept)},
-        **({"husd_lambdas": {m: HUSD_LAMBDAS[m] for m in by_name(kept) if m in HUSD_LAMBDAS}}
-           if any(m in HUSD_LAMBDAS for m in kept) else {}),
-        "clusters": {m: [[tasks[i] for i in blk] for blk in blocks[m]] for m in by_name(kept)},
-        "comparisons": comps, "paper": paper, **({"mmd_share": mmd[0]} if mmd and mmd[0]["runs"] else {}),
-        **({"random_policy": random} if random else {})},
-        indent=2) + "\n")
-    budget = results[0].frames
-    where = {"": "", "all": " over all tasks"}.get(scope, f": {scope}")
-    label = " ".join(filter(None, [a.label, f"{scope.capitalize()} only." if scope not in ("", "all") else ""]))
-    lines = [f"# URLB finetuning: aggregates and comparisons{where}", ""] + ([f"**{label}**", ""] if label else []) + [
-        f"Generated by `{command(a)}`: {len(results)} finished runs, "
-        f"{budget:,} finetuning frames each, final evaluation return / expert score ({a.expert_table} table), "
-        f"{len(tasks)} task(s): {', '.join(tasks)}. 95% stratified-bootstrap intervals, {a.reps:,} "
-        f"replications. The paper's numbers (2M pretraining, 100k finetuning, 12 seeds, 12 tasks) are beside "
-        "ours; they are comparable only when the budgets and tasks are the same.", ""]
-    if scope in ("", "all"):
-        lines += [RUNS_LINK, ""]
-    if domains:
-        lines += ["## Per domain", "", "Each domain's own report (its aggregates, comparisons and verdicts over its "
-                  "tasks, the paper beside it, per task, curves): " + ", ".join(f"[{d}]({d}/report.md)"
-                                                                                for d in domains) + ".", ""]
-    lines += [*aggregates_section(aggs, kept), *comparisons_section(comps, tasks, kept, blocks, a.reps),
-              *paper_section(paper),
-              *(mmd_section(*mmd, up="" if scope in ("", "all") else "../") if mmd else []),
-              "## Per task (final return, mean ± standard error over seeds)", "",
-              *per_task_table(results, kept, tasks, random), ""]
-    if notes or unfinished:
-        lines += ["## Left out", "", *[f"- {n}" for n in notes], *[f"- {u}" for u in unfinished], ""]
-    (out / "report.md").write_text("\n".join(lines))
-    (out / "per_task.md").write_text("\n".join(per_task_table(results, kept, tasks, random)) + "\n")
-    (out / "curves.md").write_text("\n".join([
-        "# Learning curves", "", f"Generated by `{command(a)}`: normalised evaluation return (return / expert "
-        f"score, {a.expert_table} table) at each evaluation frame, mean ± standard error over seeds.", "",
-        *curves_table(curves, tasks)]))
-    plot(aggs, out / "aggregates.png", label)
-    plot_curves(curves, tasks, out / "curves.png", label, a.expert_table)
-    plot_per_task(results, kept, tasks, out / "per_task.png", label, a.expert_table, by_iqm(aggs), random)
-    print("\n".join(lines))
-    return aggs
+        return write_report(results, unfinished, a, out, random, settings, mmd=mmd)
+    return write_domains(results, unfinished, a, out, random, settings, domains, mmd)
 
 
 if __name__ == "__main__":

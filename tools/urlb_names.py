@@ -1,0 +1,73 @@
+"""How the URLB tools name the methods in tables and figures (`tools/urlb_report.py`, `tools/urlb_costs.py`,
+`tools/urlb_mmd_outcome.py`).
+
+A method is an exp_name, with " (label)" after it when `tools/urlb_report.py --labels` labels its folder. Every
+exp_name starting with FOCUS is a HUSD setting, named by its HusdSetting: the mmd_lambda of its runs' config.json
+("HUSD (λ=1000)"). The settings of a report are passed to `display` as a read-only mapping (husd_settings in
+tools/urlb_report.py builds it from the runs), so that a name depends on the runs given and on nothing else.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+DISPLAY_NAMES = {"husd_ddpg": "HUSD", "cic_ddpg": "CIC", "apt_ddpg": "APT", "becl_ddpg": "BeCL", "moss_ddpg": "MOSS",
+                 "ddpg": "DDPG, no pretraining"}
+"""exp_name -> the name in tables and figures (in this order where methods are listed by name)"""
+FOCUS, CONTROL = "husd_ddpg", "ddpg"
+"""the comparisons: every HUSD setting (an exp_name starting with FOCUS) against every other method, every other
+method against CONTROL"""
+
+
+@dataclass(frozen=True)
+class HusdSetting:
+    """What names a HUSD setting: the mmd_lambda of its runs."""
+    mmd_lambda: float
+
+
+HusdSettings = Mapping[str, HusdSetting]
+"""method -> its HusdSetting, for the HUSD settings of one report (read-only)"""
+
+
+def is_husd(method: str) -> bool:
+    """A HUSD setting: an exp_name starting with FOCUS (husd_ddpg, husd_ddpg_lam1000, ...)."""
+    return method.partition(" (")[0].startswith(FOCUS)
+
+
+def setting_name(mmd_lambda: float, exp_name: str = "") -> str:
+    """A HUSD setting's name: "HUSD (λ=1000)", and `exp_name` beside the lambda where one is given
+    ("HUSD (λ=15, husd_ddpg_lam15)")."""
+    parts = [f"λ={mmd_lambda:g}"]
+    if exp_name:
+        parts.append(exp_name)
+    return f"{DISPLAY_NAMES[FOCUS]} ({', '.join(parts)})"
+
+
+def display(method: str, settings: HusdSettings) -> str:
+    """A method's name in tables and figures: DISPLAY_NAMES of its exp_name, a HUSD setting named by its setting
+    (`settings`, setting_name), its --labels label kept. A suffixed setting with the setting of another one
+    (husd_ddpg_lam15 beside husd_ddpg, both at 15) is named by its exp_name too, so that no two rows share a
+    name."""
+    name, sep, label = method.partition(" (")
+    if method in settings:
+        mine = settings[method]
+        twin = any(m != method and m.partition(" (")[2] == label and s == mine and m.partition(" (")[0] < name
+                   for m, s in settings.items())
+        shown = setting_name(mine.mmd_lambda, name if twin else "")
+    else:
+        shown = DISPLAY_NAMES.get(name, name)
+    return shown + (f" ({label}" if sep else "")
+
+
+def by_name(methods: Iterable[str]) -> list[str]:
+    """Methods in DISPLAY_NAMES order (others after them, alphabetically; the HUSD settings first, husd_ddpg
+    before the suffixed ones), a label's methods together."""
+    known = list(DISPLAY_NAMES)
+
+    def key(m: str):
+        name, _, label = m.partition(" (")
+        rank = 0 if is_husd(m) else known.index(name) if name in known else len(known)
+        return (label, rank, name != FOCUS, name)
+
+    return sorted(methods, key=key)
