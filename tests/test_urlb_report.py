@@ -299,13 +299,17 @@ def test_urlb_comparison_pairs():
 
 
 def test_urlb_display_same_lambda():
-    """Two HUSD settings trained at one lambda get two names: the first exp_name the plain one, the other its
-    exp_name beside the lambda; a setting at another lambda, or in another labelled folder, keeps the plain one."""
-    settings = {"husd_ddpg": HusdSetting(15.0), "husd_ddpg_lam15": HusdSetting(15.0),
-                "husd_ddpg_lam1000": HusdSetting(1000.0), "husd_ddpg_lam15 (new)": HusdSetting(15.0)}
+    """Two HUSD settings trained at one lambda with one estimator get two names: the first exp_name the plain one,
+    the other its exp_name beside the lambda; a setting at another lambda, with another estimator, or in another
+    labelled folder, keeps the plain one; the paper's estimator is not named, another one is."""
+    settings = {"husd_ddpg": HusdSetting(15.0), "husd_ddpg_lam15": HusdSetting(15.0, "incomplete"),
+                "husd_ddpg_lam1000": HusdSetting(1000.0), "husd_ddpg_lam15 (new)": HusdSetting(15.0),
+                "husd_ddpg_lam15_hsic": HusdSetting(15.0, "hsic"), "husd_ddpg_lam15_hsic2": HusdSetting(15.0, "hsic")}
     names = {m: urlb_names.display(m, settings) for m in settings}
     assert names == {"husd_ddpg": "HUSD (λ=15)", "husd_ddpg_lam15": "HUSD (λ=15, husd_ddpg_lam15)",
-                     "husd_ddpg_lam1000": "HUSD (λ=1000)", "husd_ddpg_lam15 (new)": "HUSD (λ=15) (new)"}
+                     "husd_ddpg_lam1000": "HUSD (λ=1000)", "husd_ddpg_lam15 (new)": "HUSD (λ=15) (new)",
+                     "husd_ddpg_lam15_hsic": "HUSD (λ=15, HSIC)",
+                     "husd_ddpg_lam15_hsic2": "HUSD (λ=15, HSIC, husd_ddpg_lam15_hsic2)"}
     assert urlb_names.display("husd_ddpg", {}) == "HUSD"  # only the settings given name a setting by its lambda
 
 

@@ -13,24 +13,29 @@ from tools import urlb_costs, urlb_mmd, urlb_mmd_outcome, urlb_report
 REPS = 300
 
 
-def run(root: Path, method: str, task: str, seed: int, score: float, lam=None, frames=1000):
-    """A finished finetuning run scoring `score` x the expert score at its last frame."""
+def run(root: Path, method: str, task: str, seed: int, score: float, lam=None, frames=1000, estimator=None):
+    """A finished finetuning run scoring `score` x the expert score at its last frame; `estimator` its config's
+    mmd_estimator (None: none, as in the configs from before the flag)."""
     d = root / "finetune" / task / method / f"seed{seed}"
     d.mkdir(parents=True)
     cfg = {"exp_name": method, "env_id": task, "seed": seed, "mode": "finetune", "num_train_frames": frames}
     if lam is not None:
         cfg["mmd_lambda"] = lam
+    if estimator is not None:
+        cfg["mmd_estimator"] = estimator
     (d / "config.json").write_text(json.dumps(cfg))
     ret = score * urlb_env.expert_score(task, "husd")
     (d / "eval.csv").write_text(f"frame,episode_reward,normalized_score\n{frames // 2},1.0,0.0\n{frames},{ret},0.0\n")
 
 
-def pretrain_run(root: Path, method: str, domain: str, seed: int, lam: float, ent_std, mmd_std, frames=1000):
-    """A HUSD pretraining run whose scalars.csv logs these spreads at steps 100, 200, ..."""
+def pretrain_run(root: Path, method: str, domain: str, seed: int, lam: float, ent_std, mmd_std, frames=1000,
+                 estimator=None):
+    """A HUSD pretraining run whose scalars.csv logs these spreads at steps 100, 200, ...; `estimator` as in run()."""
     d = root / "pretrain" / domain / method / f"seed{seed}"
     d.mkdir(parents=True)
     (d / "config.json").write_text(json.dumps({"exp_name": method, "env_id": domain, "seed": seed, "mode": "pretrain",
-                                               "num_train_frames": frames, "mmd_lambda": lam}))
+                                               "num_train_frames": frames, "mmd_lambda": lam,
+                                               **({"mmd_estimator": estimator} if estimator else {})}))
     rows = []
     for tag, vals in (("charts/r_entropy", ent_std), ("charts/r_mmd", mmd_std), ("charts/r_entropy_std", ent_std),
                       ("charts/lambda_r_mmd_std", mmd_std)):
@@ -56,6 +61,7 @@ def test_husd_settings_are_named_by_lambda_and_compared(tmp_path):
     assert saved["display_names"] == {"husd_ddpg": "HUSD (λ=15)", "husd_ddpg_lam1000": "HUSD (λ=1000)",
                                       "cic_ddpg": "CIC", "ddpg": "DDPG, no pretraining"}
     assert saved["husd_lambdas"] == {"husd_ddpg": 15.0, "husd_ddpg_lam1000": 1000.0}
+    assert "husd_estimators" not in saved  # every setting uses the paper's estimator
     assert [(c["a"], c["b"]) for c in saved["comparisons"]] == [
         ("husd_ddpg", "cic_ddpg"), ("husd_ddpg", "ddpg"), ("husd_ddpg_lam1000", "husd_ddpg"),
         ("husd_ddpg_lam1000", "cic_ddpg"), ("husd_ddpg_lam1000", "ddpg"), ("cic_ddpg", "ddpg")]
@@ -74,6 +80,47 @@ def test_one_exp_name_at_two_lambdas_is_refused(tmp_path):
     run(tmp_path, "husd_ddpg", "walker_stand", 0, 0.5, lam=15.0)
     run(tmp_path, "husd_ddpg", "walker_stand", 1, 0.5, lam=1000.0)
     with pytest.raises(ValueError, match="different --mmd-lambda.*--exp-name-suffix"):
+        report(tmp_path, tmp_path / "out")
+
+
+def test_a_setting_trained_with_hsic_is_named_by_its_estimator(tmp_path):
+    """Two HUSD settings at lambda 1000: the paper's estimator (no mmd_estimator in config.json, or "incomplete")
+    keeps the plain name, the one trained with --mmd-estimator hsic is named "HUSD (λ=1000, HSIC)" in every output:
+    comparisons.json, report.md, runs.md and the MMD section."""
+    rng = np.random.default_rng(3)
+    for s in range(3):
+        for t in ("walker_stand", "walker_run"):
+            run(tmp_path, "husd_ddpg_lam1000", t, s, rng.uniform(0.3, 1), lam=1000.0,
+                estimator="incomplete" if s == 2 else None)  # an explicit paper's estimator is the absent one
+            run(tmp_path, "husd_ddpg_lam1000_hsic", t, s, rng.uniform(0.3, 1), lam=1000.0, estimator="hsic")
+            run(tmp_path, "ddpg", t, s, rng.uniform(0.3, 1))
+    pre = pretrain_run(tmp_path, "husd_ddpg_lam1000_hsic", "walker", 0, 1000.0, [0.2] * 10, [0.1] * 10,
+                       estimator="hsic")
+    (pre / "done.json").write_text(json.dumps({"frames": 1000, "time_s": 60.0}))
+    report(tmp_path, tmp_path / "out")
+    saved = json.loads((tmp_path / "out" / "comparisons.json").read_text())
+    assert saved["display_names"] == {"husd_ddpg_lam1000": "HUSD (λ=1000)",
+                                      "husd_ddpg_lam1000_hsic": "HUSD (λ=1000, HSIC)", "ddpg": "DDPG, no pretraining"}
+    assert saved["husd_lambdas"] == {"husd_ddpg_lam1000": 1000.0, "husd_ddpg_lam1000_hsic": 1000.0}
+    assert saved["husd_estimators"] == {"husd_ddpg_lam1000": "incomplete", "husd_ddpg_lam1000_hsic": "hsic"}
+    assert [c["name"] for c in saved["comparisons"]] == [
+        "HUSD (λ=1000) vs DDPG, no pretraining", "HUSD (λ=1000, HSIC) vs HUSD (λ=1000)",
+        "HUSD (λ=1000, HSIC) vs DDPG, no pretraining"]
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "| HUSD (λ=1000, HSIC) | 3 |" in text and "| HUSD (λ=1000) | 3 |" in text  # the aggregates' rows
+    (share,) = saved["mmd_share"]["runs"]
+    assert share["mmd_estimator"] == "hsic"
+    assert "| pretrain/walker/husd_ddpg_lam1000_hsic/seed0 | HUSD (λ=1000, HSIC) | 0 | 0.5 | " in text
+    runs = json.loads((tmp_path / "out" / "runs.json").read_text())
+    assert [g["method"] for g in runs["groups"]] == ["HUSD (λ=1000, HSIC)"]
+    assert "| pretrain/walker/husd_ddpg_lam1000_hsic/seed0 | HUSD (λ=1000, HSIC) |" in \
+        (tmp_path / "out" / "runs.md").read_text()
+
+
+def test_one_exp_name_with_two_estimators_is_refused(tmp_path):
+    run(tmp_path, "husd_ddpg_lam1000", "walker_stand", 0, 0.5, lam=1000.0)
+    run(tmp_path, "husd_ddpg_lam1000", "walker_stand", 1, 0.5, lam=1000.0, estimator="hsic")
+    with pytest.raises(ValueError, match=r"different --mmd-estimator: \{'husd_ddpg_lam1000': \['hsic', 'incomplete'\]"):
         report(tmp_path, tmp_path / "out")
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import urlb_env
 from tools import urlb_mmd
-from tools.urlb_names import DISPLAY_NAMES, by_name, is_husd, setting_name
+from tools.urlb_names import DISPLAY_NAMES, PAPER_ESTIMATOR, by_name, is_husd, setting_name
 
 NO_CPU = "not recorded"
 """a run's CPU where its config.json names none (runs made before the scripts recorded it)"""
@@ -68,8 +68,8 @@ def run_cost(run: Path, base: Path) -> dict | None:
     if missing or "time_s" not in fin:
         raise ValueError(f"{run}: config.json lacks {missing} or done.json lacks time_s")
     name = str(cfg["exp_name"])
-    shown = (setting_name(float(cfg["mmd_lambda"])) if is_husd(name) and "mmd_lambda" in cfg
-             else DISPLAY_NAMES.get(name, name))
+    shown = (setting_name(float(cfg["mmd_lambda"]), str(cfg.get("mmd_estimator", PAPER_ESTIMATOR)))
+             if is_husd(name) and "mmd_lambda" in cfg else DISPLAY_NAMES.get(name, name))
     return {"run": str(run.relative_to(base)), "stage": str(cfg["mode"]), "exp_name": name,
             "method": shown, "env_id": env_id, "domain": urlb_env.domain_of(env_id),
             "seed": int(cfg["seed"]), "frames": fin.get("frames"),

@@ -21,7 +21,7 @@ import numpy as np
 
 import urlb_env
 from tools import urlb_mmd
-from tools.urlb_names import setting_name
+from tools.urlb_names import PAPER_ESTIMATOR, setting_name
 
 if TYPE_CHECKING:
     from tools.urlb_report import RunResult
@@ -51,7 +51,7 @@ def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_t
     folder, every task of its domain that the report covers: a second pretraining of the same seed elsewhere
     does not take the first one's finetuning); per domain (shares and scores of two domains do not compare),
     Spearman's rho between the two with its exact permutation p-value when the domain has MMD_MIN_RUNS such
-    runs or more."""
+    runs or more. A run's estimator is in its row where it is not the paper's."""
     rows = []
     for s in shares:
         tasks = sorted({r.task for r in results if urlb_env.domain_of(r.task) == s.env_id})
@@ -60,7 +60,9 @@ def mmd_outcome(shares: list[urlb_mmd.Share], results: list[RunResult], expert_t
                 and (r.pretrained_in is None or s.run_dir is None or r.pretrained_in == s.run_dir)}
         score = float(np.mean([mine[t] for t in tasks])) if tasks and set(mine) == set(tasks) else None
         rows.append({"run": s.run, "exp_name": s.exp_name, "domain": s.env_id, "seed": s.seed,
-                     "mmd_lambda": s.mmd_lambda, "ratio": round(s.end["ratio"], 6), "tasks": tasks,
+                     "mmd_lambda": s.mmd_lambda,
+                     **({"mmd_estimator": s.estimator} if s.estimator != PAPER_ESTIMATOR else {}),
+                     "ratio": round(s.end["ratio"], 6), "tasks": tasks,
                      "finetune_score": None if score is None else round(score, 6)})
     out = {"runs": rows, "min_runs": MMD_MIN_RUNS, "domains": {}}
     for domain in sorted({r["domain"] for r in rows}):  # shares and scores of different domains do not compare
@@ -120,7 +122,8 @@ def mmd_section(mmd: dict, unlogged: list[str], up: str = "") -> list[str]:
         lines += ["| run | setting | seed | share | finetuning score |", "|---|---|---|---|---|"]
         for r in mmd["runs"]:
             score = "-" if r["finetune_score"] is None else f"{r['finetune_score']:.3f}"
-            lines.append(f"| {r['run']} | {setting_name(r['mmd_lambda'])} | {r['seed']} | {r['ratio']:.3g} | {score} |")
+            setting = setting_name(r["mmd_lambda"], r.get("mmd_estimator", PAPER_ESTIMATOR))
+            lines.append(f"| {r['run']} | {setting} | {r['seed']} | {r['ratio']:.3g} | {score} |")
         lines.append("")
     for domain, rel in mmd["domains"].items():  # one relation per domain
         if "spearman_rho" in rel:

@@ -2,8 +2,9 @@
 `tools/urlb_mmd_outcome.py`).
 
 A method is an exp_name, with " (label)" after it when `tools/urlb_report.py --labels` labels its folder. Every
-exp_name starting with FOCUS is a HUSD setting, named by its HusdSetting: the mmd_lambda of its runs' config.json
-("HUSD (λ=1000)"). The settings of a report are passed to `display` as a read-only mapping (husd_settings in
+exp_name starting with FOCUS is a HUSD setting, named by its HusdSetting: the mmd_lambda and the MMD estimator of
+its runs' config.json ("HUSD (λ=1000)"; the estimator is named only where it is not the paper's:
+"HUSD (λ=1000, HSIC)"). The settings of a report are passed to `display` as a read-only mapping (husd_settings in
 tools/urlb_report.py builds it from the runs), so that a name depends on the runs given and on nothing else.
 """
 
@@ -18,12 +19,18 @@ DISPLAY_NAMES = {"husd_ddpg": "HUSD", "cic_ddpg": "CIC", "apt_ddpg": "APT", "bec
 FOCUS, CONTROL = "husd_ddpg", "ddpg"
 """the comparisons: every HUSD setting (an exp_name starting with FOCUS) against every other method, every other
 method against CONTROL"""
+PAPER_ESTIMATOR = "incomplete"
+"""husd_ddpg.py --mmd-estimator of the paper, and of every config.json without `mmd_estimator` (it predates the
+flag)"""
+ESTIMATOR_NAMES = {"hsic": "HSIC"}
+"""--mmd-estimator -> its name beside a HUSD setting's lambda (the paper's estimator is not named)"""
 
 
 @dataclass(frozen=True)
 class HusdSetting:
-    """What names a HUSD setting: the mmd_lambda of its runs."""
+    """What names a HUSD setting: the mmd_lambda and the --mmd-estimator of its runs."""
     mmd_lambda: float
+    estimator: str = PAPER_ESTIMATOR
 
 
 HusdSettings = Mapping[str, HusdSetting]
@@ -35,10 +42,12 @@ def is_husd(method: str) -> bool:
     return method.partition(" (")[0].startswith(FOCUS)
 
 
-def setting_name(mmd_lambda: float, exp_name: str = "") -> str:
-    """A HUSD setting's name: "HUSD (λ=1000)", and `exp_name` beside the lambda where one is given
-    ("HUSD (λ=15, husd_ddpg_lam15)")."""
+def setting_name(mmd_lambda: float, estimator: str = PAPER_ESTIMATOR, exp_name: str = "") -> str:
+    """A HUSD setting's name: "HUSD (λ=1000)", the estimator beside the lambda where it is not the paper's
+    ("HUSD (λ=1000, HSIC)"), and `exp_name` last where one is given ("HUSD (λ=15, husd_ddpg_lam15)")."""
     parts = [f"λ={mmd_lambda:g}"]
+    if estimator != PAPER_ESTIMATOR:
+        parts.append(ESTIMATOR_NAMES.get(estimator, estimator))
     if exp_name:
         parts.append(exp_name)
     return f"{DISPLAY_NAMES[FOCUS]} ({', '.join(parts)})"
@@ -47,14 +56,14 @@ def setting_name(mmd_lambda: float, exp_name: str = "") -> str:
 def display(method: str, settings: HusdSettings) -> str:
     """A method's name in tables and figures: DISPLAY_NAMES of its exp_name, a HUSD setting named by its setting
     (`settings`, setting_name), its --labels label kept. A suffixed setting with the setting of another one
-    (husd_ddpg_lam15 beside husd_ddpg, both at 15) is named by its exp_name too, so that no two rows share a
-    name."""
+    (husd_ddpg_lam15 beside husd_ddpg, both at 15 with one estimator) is named by its exp_name too, so that no two
+    rows share a name."""
     name, sep, label = method.partition(" (")
     if method in settings:
         mine = settings[method]
         twin = any(m != method and m.partition(" (")[2] == label and s == mine and m.partition(" (")[0] < name
                    for m, s in settings.items())
-        shown = setting_name(mine.mmd_lambda, name if twin else "")
+        shown = setting_name(mine.mmd_lambda, mine.estimator, name if twin else "")
     else:
         shown = DISPLAY_NAMES.get(name, name)
     return shown + (f" ({label}" if sep else "")

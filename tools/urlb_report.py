@@ -33,10 +33,10 @@ return from --random-returns as a reference row), `OUT/aggregates.png` (Fig. 1 s
 error over seeds, one panel per task) and `OUT/per_task.png` (each task's final normalised return per method:
 every seed and the mean +- standard error; the random policy's mean a dashed line), and prints the report.
 With --labels, the methods of each --runs folder are named "exp_name (label)", so that runs of two versions of
-the code can be set side by side. A HUSD setting is named by its lambda ("HUSD (λ=1000)": `tools/urlb_names.py`).
-For the HUSD pretraining runs under --runs with a logged MMD share: `OUT/mmd_share.md`, `.json` and `.png`
-(`tools/urlb_mmd.py`), and the share against the finetuning outcome in report.md and comparisons.json
-(`tools/urlb_mmd_outcome.py`).
+the code can be set side by side. A HUSD setting is named by its lambda and, where it is not the paper's, its MMD
+estimator ("HUSD (λ=1000)", "HUSD (λ=1000, HSIC)": `tools/urlb_names.py`). For the HUSD pretraining runs under
+--runs with a logged MMD share: `OUT/mmd_share.md`, `.json` and `.png` (`tools/urlb_mmd.py`), and the share against
+the finetuning outcome in report.md and comparisons.json (`tools/urlb_mmd_outcome.py`).
 
 A method must have the same seeds on every task: a missing run is an error that names it (or, with
 --allow-missing, the seeds it lacks are dropped for that method, a method with no seed finished on every
@@ -65,6 +65,7 @@ from tools.urlb_names import (
     CONTROL,
     DISPLAY_NAMES,
     FOCUS,
+    PAPER_ESTIMATOR,
     HusdSetting,
     HusdSettings,
     by_name,
@@ -173,6 +174,8 @@ class RunResult:
     pretrained_in: str | None = None
     """the pretraining run folder its snapshot came from (the folder of config.json's snapshot_path, as the
     training recorded it), None for the control or a config without one"""
+    mmd_estimator: str | None = None
+    """a HUSD run's --mmd-estimator (config.json; PAPER_ESTIMATOR where it has none), None for the other methods"""
 
 
 def read_run(run_dir: Path, label: str = "") -> RunResult | str:
@@ -211,9 +214,10 @@ def read_run(run_dir: Path, label: str = "") -> RunResult | str:
     method = f"{cfg['exp_name']} ({label})" if label else cfg["exp_name"]
     curve = {int(r["frame"]): float(r["episode_reward"]) for r in rows}
     lam = float(cfg["mmd_lambda"]) if is_husd(method) and "mmd_lambda" in cfg else None
+    estimator = str(cfg.get("mmd_estimator", PAPER_ESTIMATOR)) if is_husd(method) else None
     snap = cfg.get("snapshot_path")
     return RunResult(method, task, int(cfg["seed"]), int(cfg["num_train_frames"]), final_return, run_dir, curve, lam,
-                     str(PurePosixPath(snap).parent) if snap else None)
+                     str(PurePosixPath(snap).parent) if snap else None, estimator)
 
 
 def collect(root: Path, label: str = "") -> tuple[list[RunResult], list[str]]:
@@ -234,16 +238,19 @@ def collect(root: Path, label: str = "") -> tuple[list[RunResult], list[str]]:
 
 
 def husd_settings(results: list[RunResult]) -> HusdSettings:
-    """{HUSD method: its HusdSetting (lambda)}, read-only, for display(); a method whose runs were trained at
-    different lambdas is an error."""
+    """{HUSD method: its HusdSetting (lambda and MMD estimator)}, read-only, for display(); a method whose runs were
+    trained at different lambdas, or with different estimators, is an error."""
     seen: dict[str, set[HusdSetting]] = {}
     for r in results:
         if r.mmd_lambda is not None:
-            seen.setdefault(r.method, set()).add(HusdSetting(r.mmd_lambda))
-    mixed = {m: sorted(s.mmd_lambda for s in v) for m, v in seen.items() if len(v) > 1}
-    if mixed:
-        raise ValueError(f"runs of one exp_name at different --mmd-lambda: {mixed}; give each setting its own "
-                         "exp_name (tools/sweep.py --exp-name-suffix _lam<value>)")
+            seen.setdefault(r.method, set()).add(HusdSetting(r.mmd_lambda, r.mmd_estimator or PAPER_ESTIMATOR))
+    for what, flag, suffix in (("mmd_lambda", "--mmd-lambda", "_lam<value>"),
+                               ("estimator", "--mmd-estimator", "_hsic")):
+        mixed = {m: sorted({getattr(s, what) for s in v}) for m, v in seen.items()}
+        mixed = {m: v for m, v in mixed.items() if len(v) > 1}
+        if mixed:
+            raise ValueError(f"runs of one exp_name at different {flag}: {mixed}; give each setting its own "
+                             f"exp_name (tools/sweep.py --exp-name-suffix {suffix})")
     return MappingProxyType({m: next(iter(v)) for m, v in seen.items()})
 
 
@@ -880,9 +887,9 @@ def analyse(results: list[RunResult], a: Args, random: dict[str, dict], settings
 
 
 def comparisons_json(an: Analysis, a: Args, scope: str, mmd: tuple[dict, list[str]] | None) -> dict:
-    """comparisons.json of a report: the rule and the settings, the methods' names (and the HUSD settings' lambdas),
-    the cluster blocks, every comparison, the paper's order, the MMD share against the finetuning and the random
-    policy's returns."""
+    """comparisons.json of a report: the rule and the settings, the methods' names (and the HUSD settings' lambdas,
+    their estimators where one is not the paper's), the cluster blocks, every comparison, the paper's order, the MMD
+    share against the finetuning and the random policy's returns."""
     kept, tasks, settings = an.kept, an.tasks, an.settings
     husd = [m for m in by_name(kept) if m in settings]
     return {
@@ -891,6 +898,8 @@ def comparisons_json(an: Analysis, a: Args, scope: str, mmd: tuple[dict, list[st
         **({"scope": scope} if scope else {}),
         "tasks": tasks, "display_names": {m: display(m, settings) for m in by_name(kept)},
         **({"husd_lambdas": {m: settings[m].mmd_lambda for m in husd}} if husd else {}),
+        **({"husd_estimators": {m: settings[m].estimator for m in husd}}
+           if any(settings[m].estimator != PAPER_ESTIMATOR for m in husd) else {}),
         "clusters": {m: [[tasks[i] for i in blk] for blk in an.blocks[m]] for m in by_name(kept)},
         "comparisons": an.comps, "paper": an.paper, **({"mmd_share": mmd[0]} if mmd and mmd[0]["runs"] else {}),
         **({"random_policy": an.random} if an.random else {})}
