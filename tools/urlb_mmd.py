@@ -43,8 +43,15 @@ TAIL = 0.1
 """'end of training': the last 10% of a run's frames"""
 BANDWIDTHS = (0.1, 0.325, 0.55, 0.775, 1.0)
 """HUSD's kernel bandwidths (husd_ddpg.py --mmd-bandwidths)"""
+RULE = ("the smallest lambda of the paper's range {1e2, 1e3, 1e4} at which, with the default raw skill side, the "
+        "MMD term varies within a batch at least as much as the entropy term (end-of-training ratio >= 1), as on "
+        "the maze at lambda 15; applied per domain and per MMD estimator")
+CANDIDATES = (1e2, 1e3, 1e4)
 
 
+# ---------------------------------------------------------------------------------------------
+# Arguments
+# ---------------------------------------------------------------------------------------------
 @dataclass
 class Args:
     runs: tuple[str, ...] = ("results/urlb_pilot",)
@@ -62,6 +69,9 @@ class Args:
     pilot's runs; default: each run's end)"""
 
 
+# ---------------------------------------------------------------------------------------------
+# Collecting finished runs into a results folder
+# ---------------------------------------------------------------------------------------------
 def events_scalars_csv(run_dir: Path) -> str:
     """CSV `tag,step,value` of every charts/ and losses/ scalar in a run's TensorBoard events (a step
     logged twice, by a run that resumed, keeps its last value)."""
@@ -142,6 +152,9 @@ def portable_path(path: str) -> str:
     return p.name
 
 
+# ---------------------------------------------------------------------------------------------
+# The share of a run
+# ---------------------------------------------------------------------------------------------
 def read_scalars(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """{tag: (steps, values)} from a scalars.csv, steps ascending."""
     by: dict[str, list[tuple[int, float]]] = {}
@@ -249,6 +262,9 @@ def maze_ratio(folder: Path) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
+# ---------------------------------------------------------------------------------------------
+# What the skill kernel can tell apart
+# ---------------------------------------------------------------------------------------------
 def skill_kernel_rows(bandwidths=BANDWIDTHS, skill_dim: int = 64, n: int = 100_000, seed: int = 0) -> list[dict]:
     """What the skill side of the MMD can tell apart, per bandwidth: the Gaussian kernel between two skills.
     URLB: two independent U[0,1]^skill_dim skills scaled by sqrt(12 / skill_dim) (husd_ddpg.raw_skill_scale;
@@ -266,12 +282,9 @@ def skill_kernel_rows(bandwidths=BANDWIDTHS, skill_dim: int = 64, n: int = 100_0
     return rows
 
 
-RULE = ("the smallest lambda of the paper's range {1e2, 1e3, 1e4} at which, with the default raw skill side, the "
-        "MMD term varies within a batch at least as much as the entropy term (end-of-training ratio >= 1), as on "
-        "the maze at lambda 15; applied per domain and per MMD estimator")
-CANDIDATES = (1e2, 1e3, 1e4)
-
-
+# ---------------------------------------------------------------------------------------------
+# Lambda's rule
+# ---------------------------------------------------------------------------------------------
 def choose_lambda(shares: list[Share], domain: str | None = None, estimator: str = "incomplete") -> dict:
     """RULE applied to the runs of one domain (None: all the runs given) and estimator: {"rule", "mmd_lambda"
     (None if no candidate qualifies), "ratios" (candidate -> mean end-of-training ratio over seeds, raw side)}."""
@@ -299,6 +312,9 @@ def choose_lambdas(shares: list[Share]) -> dict[str, dict[str, dict]]:
     return out
 
 
+# ---------------------------------------------------------------------------------------------
+# mmd_share.md, .json and .png
+# ---------------------------------------------------------------------------------------------
 def share_table(payload: dict) -> list[str]:
     """The runs of an mmd_share.json as a Markdown table: domain, estimator, skill side, lambda, seed, the two
     spreads and their ratio (what docs/urlb.md shows; tests/test_docs.py ties the two)."""
@@ -324,21 +340,20 @@ def choice_table(payload: dict) -> list[str]:
     return lines
 
 
-def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = True,
-           command: str = "python -m tools.urlb_mmd"
-           ) -> None:
-    """mmd_share.json, .md and .png of these runs into `out`; `pilot`: the runs are the lambda pilot, and the
-    rule's choice is part of the outputs (a study's grid chooses nothing)."""
-    out.mkdir(parents=True, exist_ok=True)
-    choices = choose_lambdas(shares)
-    payload = {"tail_fraction": TAIL, "maze_reference_ratio": maze,
-               **({"rule": RULE, "choices": choices} if pilot else {}),
-               "skill_kernel": skill_kernel_rows(),
-               "runs": [{"run": s.run, "exp_name": s.exp_name, "env_id": s.env_id, "seed": s.seed,
-                         "mmd_lambda": s.mmd_lambda, "mmd_estimator": s.estimator, "mmd_skill_space": s.skill_space,
-                         "frames": s.frames,
-                         **{k.removeprefix("charts/"): round(v, 6) for k, v in s.end.items()}} for s in shares]}
-    (out / "mmd_share.json").write_text(json.dumps(payload, indent=2) + "\n")
+def share_payload(shares: list[Share], maze: float | None, pilot: bool) -> dict:
+    """mmd_share.json of these runs: the tail, the maze's ratio, the rule's choices (`pilot` only), the skill
+    kernel's rows and each run's end-of-training means."""
+    return {"tail_fraction": TAIL, "maze_reference_ratio": maze,
+            **({"rule": RULE, "choices": choose_lambdas(shares)} if pilot else {}),
+            "skill_kernel": skill_kernel_rows(),
+            "runs": [{"run": s.run, "exp_name": s.exp_name, "env_id": s.env_id, "seed": s.seed,
+                      "mmd_lambda": s.mmd_lambda, "mmd_estimator": s.estimator, "mmd_skill_space": s.skill_space,
+                      "frames": s.frames,
+                      **{k.removeprefix("charts/"): round(v, 6) for k, v in s.end.items()}} for s in shares]}
+
+
+def share_lines(shares: list[Share], maze: float | None, payload: dict, pilot: bool, command: str) -> list[str]:
+    """mmd_share.md of these runs (`payload`: their share_payload)."""
     lines = ["# HUSD's MMD term against its entropy term", "",
              f"Generated by `{command}` (see tools/urlb_mmd.py's docstring). End-of-training means over the logs of "
              "the last "
@@ -358,7 +373,6 @@ def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = Tru
                      f"{e['charts/lambda_r_mmd_std']:.3g} | {e['ratio']:.3g} |")
     if pilot:
         lines += ["", f"Rule for HUSD's URLB setting: {RULE}.", "", *choice_table(payload)]
-    kern = skill_kernel_rows()
     lines += ["", "## What the skill kernel can tell apart", "",
               "The skill side of the MMD, `k(z, z') = exp(-|z - z'|^2 / (2 sigma^2))` at HUSD's bandwidths. URLB: two "
               "independent 64-dim U[0,1] skills, scaled so that they lie sqrt(2) apart on average (mean and standard "
@@ -368,10 +382,13 @@ def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = Tru
               "MMD grows with the contrast between the kernel of matching and of non-matching skills.", "",
               "| bandwidth | URLB: kernel of two skills, mean | URLB: standard deviation | maze: two different skills "
               "| maze: the same skill |", "|---|---|---|---|---|"]
-    lines += [f"| {r['bandwidth']:g} | {r['urlb_mean']:.3g} | {r['urlb_std']:.3g} | {r['maze_other_skill']:.3g} | "
-              f"{r['maze_same_skill']:g} |" for r in kern]
-    (out / "mmd_share.md").write_text("\n".join(lines) + "\n")
+    return lines + [f"| {r['bandwidth']:g} | {r['urlb_mean']:.3g} | {r['urlb_std']:.3g} | "
+                    f"{r['maze_other_skill']:.3g} | {r['maze_same_skill']:g} |" for r in payload["skill_kernel"]]
 
+
+def plot_shares(shares: list[Share], maze: float | None, path: Path) -> None:
+    """mmd_share.png: each run's ratio against pretraining frames, one panel per skill side, the maze's ratio
+    dashed."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -394,10 +411,24 @@ def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = Tru
         ax.legend(fontsize=6)
     axes[0][0].set_ylabel("std(lambda r_mmd) / std(r_entropy)")
     fig.tight_layout()
-    fig.savefig(out / "mmd_share.png", dpi=120, metadata={"Software": None})
+    fig.savefig(path, dpi=120, metadata={"Software": None})
     plt.close(fig)
 
 
+def report(shares: list[Share], out: Path, maze: float | None, pilot: bool = True,
+           command: str = "python -m tools.urlb_mmd"
+           ) -> None:
+    """mmd_share.json, .md and .png of these runs into `out`; `pilot`: the runs are the lambda pilot, and the
+    rule's choice is part of the outputs (a study's grid chooses nothing)."""
+    out.mkdir(parents=True, exist_ok=True)
+    payload = share_payload(shares, maze, pilot)
+    (out / "mmd_share.json").write_text(json.dumps(payload, indent=2) + "\n")
+    (out / "mmd_share.md").write_text("\n".join(share_lines(shares, maze, payload, pilot, command)) + "\n")
+    plot_shares(shares, maze, out / "mmd_share.png")
+
+# ---------------------------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------------------------
 def main(a: Args) -> None:
     if a.collect is not None:
         if a.into is None:
