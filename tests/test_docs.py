@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -422,14 +423,54 @@ def test_urlb_reduced_paper_order_table_is_the_reports():
     assert got == want
 
 
-@pytest.mark.parametrize("page", ["docs/urlb.md"])
+# every generated table of the pages: (kind, file) in page order; deleting a marker, or its table, fails here
+MARKERS = {
+    "README.md": [("verdicts", "results/maze/summary.json"),
+                  ("verdicts", "results/urlb_reduced/walker/comparisons.json"),
+                  ("verdicts", "results/urlb_reduced/quadruped/comparisons.json")],
+    "maze_study.md": [("verdicts", "results/maze/summary.json")] * 5,
+    "urlb.md": [("verdicts", "results/urlb_scratch/clamp/comparisons.json"),
+                ("verdicts", "results/urlb_scratch/walk_sets/comparisons.json"),
+                *[("verdicts", f"results/urlb_reduced/{d}comparisons.json")
+                  for d in ("walker/", "walker/", "quadruped/", "quadruped/", "", "walker/", "walker/", "quadruped/",
+                            "quadruped/", "")],
+                ("noise", "results/mmd_noise/noise.json"), ("noise", "results/mmd_noise/maze/noise.json"),
+                ("noise", "results/mmd_noise/rows/noise.json"), ("shares", "results/urlb_pilot/mmd_share.json"),
+                ("choices", "results/urlb_pilot/mmd_share.json")],
+}
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
 def test_generated_tables_in_the_docs_are_their_files_rendered(page):
-    """Every table under a `<!-- KIND: FILE -->` marker is, line for line, what its tool renders from FILE (the
-    noise summary, the pilot's shares, the rule's choices), and the page has each kind once."""
+    """Every table under a `<!-- KIND: FILE -->` marker is, line for line, what tools/docs_tables.py renders from
+    FILE, none is empty, and each page has the markers it must have."""
     from tools import docs_tables
 
-    text = (ROOT / page).read_text()
+    text = page.read_text()
     found = docs_tables.tables(text)
-    assert {k for k, *_ in found} == {"choices", "noise", "shares"}, f"{page}: {found}"
-    assert all(end > start + 2 for *_, start, end in found), f"{page}: an empty generated table"
-    assert docs_tables.refresh(text) == text, f"{page}: a generated table differs; run python -m tools.docs_tables"
+    assert [(k, f) for k, f, *_ in found] == MARKERS.get(page.name, []), page.name
+    assert all(end > start + 2 for *_, start, end in found), f"{page.name}: an empty generated table"
+    assert docs_tables.refresh(text) == text, f"{page.name}: a generated table differs; run python -m tools.docs_tables"
+
+
+def test_the_docs_command_rewrites_a_stale_cell(tmp_path, capsys):
+    """`python -m tools.docs_tables --check` finds a hand-edited verdict and a hand-edited noise number; without
+    --check it writes the report's cells back, and then --check is clean."""
+    from tools import docs_tables
+
+    shutil.copytree(ROOT / "docs", tmp_path / "docs")
+    shutil.copy(ROOT / "README.md", tmp_path / "README.md")
+    (tmp_path / "results").symlink_to(ROOT / "results")
+    readme, urlb = tmp_path / "README.md", tmp_path / "docs" / "urlb.md"
+    good = {p: p.read_text() for p in (readme, urlb)}
+    row = next(line for line in good[readme].splitlines() if line.startswith("| HUSD (λ=1000) vs CIC |"))
+    readme.write_text(good[readme].replace(row, row.rsplit("|", 2)[0] + "| ahead |"))
+    start, end = docs_tables.tables(good[urlb])[-5][2:]  # the first noise table
+    lines = good[urlb].splitlines()
+    lines[start + 2] = lines[start + 2].replace("0.", "9.", 1)
+    urlb.write_text("\n".join(lines) + "\n")
+    assert docs_tables.main(docs_tables.Args(check=True), tmp_path) == 1
+    assert "README.md: stale" in capsys.readouterr().out and readme.read_text() != good[readme]
+    assert docs_tables.main(docs_tables.Args(), tmp_path) == 0
+    assert {p: p.read_text() for p in (readme, urlb)} == good
+    assert docs_tables.main(docs_tables.Args(check=True), tmp_path) == 0

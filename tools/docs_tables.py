@@ -1,11 +1,17 @@
-"""Rewrite the docs' generated tables from the files they come from: `python -m tools.docs_tables`.
+"""Rewrite every report-tied table of README.md and docs/*.md from the files it comes from, and the ledger:
+`python -m tools.docs_tables` (`--check`: write nothing, exit 1 when something is stale).
 
-A table in a docs page that a tool renders from a committed JSON file sits under a marker line
-`<!-- KIND: FILE -->`, a blank line, then the table. This command re-renders every such table of the pages
-below in place; tests/test_docs.py checks that each is what its file renders.
+A table that a report ties to a committed JSON file sits under a marker line `<!-- KIND: FILE -->`, a blank
+line, then the table. This command re-renders every such table of every page in place, then writes the ledger
+(`tools/ledger.py`: docs/ledger.md and README.md's block); tests/test_docs.py runs it on the committed state and
+asks that nothing changes.
 
-KINDS: `noise` (mmd_noise's summary of results/mmd_noise/noise.json), `shares` and `choices` (urlb_mmd's
-pilot runs and the lambda rule's choices of results/urlb_pilot/mmd_share.json).
+KINDS:
+- `verdicts` (a comparisons.json of tools/urlb_report.py or a summary.json of tools/maze_report.py): the page
+  chooses the rows (by their `comparison` cell) and the columns (by their headers); every other cell is rewritten
+  as the report's own table formats it;
+- `noise` (tools/mmd_noise.py's summary of a noise.json), `shares` and `choices` (tools/urlb_mmd.py's pilot runs
+  and the lambda rule's choices of an mmd_share.json): the whole table.
 """
 
 from __future__ import annotations
@@ -14,18 +20,77 @@ import json
 import re
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
+import tyro
+
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
-PAGES = ("docs/urlb.md",)
-MARKER = re.compile(r"^<!-- (noise|shares|choices): (\S+) -->$")
+MARKER = re.compile(r"^<!-- (verdicts|noise|shares|choices): (\S+) -->$")
 
 
-def renderers() -> dict[str, Callable[[dict], list[str]]]:
+@dataclass
+class Args:
+    check: bool = False
+    """write nothing; exit 1 when a table or the ledger is not what its files give"""
+
+
+def pages(root: Path = ROOT) -> list[Path]:
+    return [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+
+
+# ---------------------------------------------------------------------------------------------
+# Tables
+# ---------------------------------------------------------------------------------------------
+def cells(row: str) -> list[str]:
+    return [c.strip() for c in row.strip().strip("|").split("|")]
+
+
+def row_line(values: list[str]) -> str:
+    return "| " + " | ".join(values) + " |"
+
+
+def report_cells(path: Path) -> dict[str, dict[str, str]]:
+    """{comparison name: its cells} of a report's JSON: comparisons.json (tools/urlb_report.py) or summary.json
+    (tools/maze_report.py), formatted as the report's own table formats them; comparisons.json's per-task verdicts
+    too, as "A vs B on TASK"."""
+    from tools import maze_report, urlb_report
+
+    comps = json.loads(path.read_text())["comparisons"]
+    if path.name != "comparisons.json":
+        return {c["name"]: maze_report.comparison_cells(c) for c in comps}
+    out = {c["name"]: urlb_report.comparison_cells(c) for c in comps}
+    for c in comps:
+        out.update(urlb_report.per_task_cells(c))
+    return out
+
+
+def verdict_rows(table: list[str], data: dict[str, dict[str, str]], where: str) -> list[str]:
+    """A verdict table with its rows and columns kept and its cells the report's."""
+    head = cells(table[0])
+    if "comparison" not in head:
+        raise ValueError(f"{where}: a verdict table needs a 'comparison' column; it has {head}")
+    out = table[:2]
+    for line in table[2:]:
+        name = dict(zip(head, cells(line), strict=True))["comparison"]
+        if name not in data:
+            raise KeyError(f"{where}: {name!r} is no comparison of the report")
+        missing = [h for h in head if h not in data[name]]
+        if missing:
+            raise KeyError(f"{where}: the report has no column {missing} for {name!r}")
+        out.append(row_line([data[name][h] for h in head]))
+    return out
+
+
+def renderers() -> dict[str, Callable[[Path, list[str], str], list[str]]]:
     from tools import mmd_noise, urlb_mmd
 
-    return {"noise": lambda d: mmd_noise.summary_table(d["summary"]), "shares": urlb_mmd.share_table,
-            "choices": urlb_mmd.choice_table}
+    def whole(render):
+        return lambda path, table, where: render(json.loads(path.read_text()))
+
+    return {"verdicts": lambda path, table, where: verdict_rows(table, report_cells(path), where),
+            "noise": whole(lambda d: mmd_noise.summary_table(d["summary"])), "shares": whole(urlb_mmd.share_table),
+            "choices": whole(urlb_mmd.choice_table)}
 
 
 def tables(text: str) -> list[tuple[str, str, int, int]]:
@@ -44,27 +109,41 @@ def tables(text: str) -> list[tuple[str, str, int, int]]:
     return out
 
 
-def refresh(text: str) -> str:
+def refresh(text: str, page: str = "page", root: Path = ROOT) -> str:
     """The page with every generated table rendered anew from its file."""
     lines = text.splitlines()
     render = renderers()
     for kind, target, start, end in reversed(tables(text)):
-        lines[start:end] = render[kind](json.loads((ROOT / target).read_text()))
+        lines[start:end] = render[kind](root / target, lines[start:end], f"{page}, {target}")
     return "\n".join(lines) + ("\n" if text.endswith("\n") else "")
 
 
-def main() -> None:
-    for page in PAGES:
-        path = ROOT / page
+# ---------------------------------------------------------------------------------------------
+# The command
+# ---------------------------------------------------------------------------------------------
+def main(a: Args, root: Path = ROOT) -> int:
+    from tools import ledger
+
+    stale = []
+    for path in pages(root):
         text = path.read_text()
-        new = refresh(text)
+        new = refresh(text, path.name, root)
         if new != text:
-            path.write_text(new)
-            print(f"{page}: tables rewritten")
+            stale.append(path.relative_to(root))
+            if not a.check:
+                path.write_text(new)
+    for path, text in ledger.outputs(root).items():  # after the tables: the README's block is the ledger's
+        if not path.exists() or path.read_text() != text:
+            stale.append(path.relative_to(root))
+            if not a.check:
+                path.write_text(text)
+    verb = "stale" if a.check else "rewritten"
+    print("; ".join(f"{p}: {verb}" for p in dict.fromkeys(stale)) or "every generated table and the ledger: current")
+    return 1 if a.check and stale else 0
 
 
 if __name__ == "__main__":
     try:
-        main()
-    except (FileNotFoundError, KeyError, json.JSONDecodeError) as e:
+        sys.exit(main(tyro.cli(Args)))
+    except (FileNotFoundError, KeyError, ValueError, json.JSONDecodeError) as e:
         sys.exit(f"error: {e}")
