@@ -446,11 +446,7 @@ def main(args: Args) -> dict:
     args, snapshot = resolve(args)
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.run_name
     if args.resume and (run_dir / "done.json").exists():  # complete: nothing to do, if the flags agree
-        config = run_dir / "config.json"
-        if config.exists():
-            refuse_other_flags(args, json.loads(config.read_text()), f"the finished run in {run_dir}")
-        print(f"{run_dir} is already complete (done.json); nothing to do")
-        return json.loads((run_dir / "done.json").read_text())
+        return finished_run(args, run_dir)
     checkpoint = open_run_dir(args, run_dir)  # what a --resume continues from, or None
 
     device = seed_everything(args)
@@ -478,8 +474,7 @@ def main(args: Args) -> dict:
     skill = np.zeros(args.skill_dim, dtype=np.float32)  # set at the first step
     ep_return, ep_len, first = 0.0, 0, True
     while loop.step < args.num_train_frames:
-        # skill: pretraining draws them (a new one every update_skill_every_step steps); finetuning tries the
-        # candidates one after the other, then keeps the best
+        # skill: pretraining draws them; finetuning tries the candidates one after the other, then keeps the best
         if args.mode == "pretrain":
             skill = skill_for_step(args, loop.rng, skill, ep_len, episode_steps)
         elif loop.step < sweep_len:
@@ -526,14 +521,27 @@ def main(args: Args) -> dict:
             log.scalar("charts/episodic_return", ep_return, loop.step)
             log.scalar("charts/episodic_length", ep_len, loop.step)
             loop.episode += 1
-            if loop.next_ckpt is not None and loop.next_ckpt <= loop.step < args.num_train_frames:
-                loop.next_ckpt += args.checkpoint_every * max(1, (loop.step - loop.next_ckpt) // args.checkpoint_every
-                                                              + 1)
-                check_finite(loop.sums, loop.step)  # never checkpoint a diverged run: the last good checkpoint stays
-                log.write_scalars()
-                save_checkpoint(run_dir, args, agent, rb, loop, env, eval_env, time.time() - start_time)
+            checkpoint_if_due(run_dir, args, agent, rb, loop, env, eval_env, log, start_time)
             obs, _ = env.reset()
             ep_return, ep_len, first = 0.0, 0, True
+    return finish_run(run_dir, args, agent, env, eval_env, loop, log, bar, start_time)
+
+
+def choose_skill(candidates: np.ndarray, loop: LoopState, log: RunLog, bar: tqdm) -> None:
+    """The end of the finetuning sweep: keep the candidate with the best mean reward per step."""
+    best = int(np.argmax(loop.sweep_scores))
+    loop.chosen_skill = candidates[best]
+    for k, v in enumerate(loop.sweep_scores):
+        log.scalar("charts/skill_sweep_reward", v, k)
+    log.scalar("charts/chosen_skill_index", best, loop.step)
+    bar.write(f"skill sweep: best of {len(candidates)} is #{best} (mean reward {loop.sweep_scores[best]:.4f})")
+
+
+def finish_run(run_dir: Path, args: Args, agent: Agent, env, eval_env, loop: LoopState, log: RunLog, bar: tqdm,
+               start_time: float) -> dict:
+    """The end of a run: the last frame's evaluation (URLB), pretraining's final snapshot, the maze's trajectories
+    and metrics, then done.json (the checkpoint goes: snapshots and the logs hold what is needed). Returns done.json;
+    `start_time`: when this process's training began."""
     check_finite(loop.sums, loop.step)
     if not args.is_maze and loop.step % args.eval_every_frames != 0:  # the last frame's, counted in the timings
         evaluate_and_log(agent, eval_env, args, loop, log, bar)
@@ -542,10 +550,9 @@ def main(args: Args) -> dict:
     # time_s: the whole run across resumes (None if an earlier process did not record its share)
     this_process = time.time() - start_time
     result: dict = {"frames": loop.step, "time_s": None if loop.elapsed_s is None else loop.elapsed_s + this_process,
-                    "time_s_this_process": this_process, "eval_time_s": loop.eval_s,
-                    "cpu_info": cpu_info()}
+                    "time_s_this_process": this_process, "eval_time_s": loop.eval_s, "cpu_info": cpu_info()}
     if args.mode == "pretrain":
-        save_snapshot(agent, args, obs_dim, act_dim, loop.step, run_dir)
+        save_snapshot(agent, args, env.observation_space.shape[0], env.action_space.shape[0], loop.step, run_dir)
     if args.is_maze:
         result.update(maze_report(agent, args, run_dir))
         print(f"coverage (bins 0.5 / 0.1): {result['coverage_0.5']:.3f} / {result['coverage_0.1']:.3f}; skill accuracy "
@@ -558,16 +565,6 @@ def main(args: Args) -> dict:
     atomic_write_json(run_dir / "done.json", result)
     (run_dir / "checkpoint.pt").unlink(missing_ok=True)  # complete: snapshots and the logs hold what is needed
     return result
-
-
-def choose_skill(candidates: np.ndarray, loop: LoopState, log: RunLog, bar: tqdm) -> None:
-    """The end of the finetuning sweep: keep the candidate with the best mean reward per step."""
-    best = int(np.argmax(loop.sweep_scores))
-    loop.chosen_skill = candidates[best]
-    for k, v in enumerate(loop.sweep_scores):
-        log.scalar("charts/skill_sweep_reward", v, k)
-    log.scalar("charts/chosen_skill_index", best, loop.step)
-    bar.write(f"skill sweep: best of {len(candidates)} is #{best} (mean reward {loop.sweep_scores[best]:.4f})")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -786,6 +783,16 @@ def make_env(args: Args, seed: int, video_dir: Path | None = None):
     return urlb_env.make_env(args.env_id, seed, capture_video=video_dir is not None, video_dir=video_dir)
 
 
+def finished_run(args: Args, run_dir: Path) -> dict:
+    """--resume of a complete run (done.json): nothing to do, if the flags agree with its config.json. Returns its
+    done.json."""
+    config = run_dir / "config.json"
+    if config.exists():
+        refuse_other_flags(args, json.loads(config.read_text()), f"the finished run in {run_dir}")
+    print(f"{run_dir} is already complete (done.json); nothing to do")
+    return json.loads((run_dir / "done.json").read_text())
+
+
 def open_run_dir(args: Args, run_dir: Path) -> dict | None:
     """Check the run folder; with --resume, read its checkpoint (None: none there, the run starts from frame 0,
     saying so) and refuse one whose flags differ. A non-empty folder without --resume is never overwritten. The
@@ -874,6 +881,17 @@ class LoopState:
                    gen_eval=torch.Generator(device=device).manual_seed(args.seed + 1),
                    sweep_scores=np.zeros(num_candidates), chosen_skill=None, n_updates=0, sums={}, elapsed_s=0.0,
                    eval_s=0.0)
+
+
+def checkpoint_if_due(run_dir: Path, args: Args, agent: Agent, rb: ReplayBuffer, loop: LoopState, env, eval_env,
+                      log: RunLog, start_time: float) -> None:
+    """At an episode end: checkpoint.pt and scalars.csv when the loop has reached the next checkpoint's frame (never
+    at the last frame: the run's end writes what it needs); `start_time`: when this process's training began."""
+    if loop.next_ckpt is not None and loop.next_ckpt <= loop.step < args.num_train_frames:
+        loop.next_ckpt += args.checkpoint_every * max(1, (loop.step - loop.next_ckpt) // args.checkpoint_every + 1)
+        check_finite(loop.sums, loop.step)  # never checkpoint a diverged run: the last good checkpoint stays
+        log.write_scalars()
+        save_checkpoint(run_dir, args, agent, rb, loop, env, eval_env, time.time() - start_time)
 
 
 def save_checkpoint(run_dir: Path, args: Args, agent: Agent, rb: ReplayBuffer, loop: LoopState, env, eval_env,

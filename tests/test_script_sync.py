@@ -17,10 +17,10 @@ ROOT = Path(__file__).resolve().parent.parent
 SHARED = [
     # the DDPG core, replay, the loop and evaluation
     "weight_init", "mlp", "Actor", "Critic", "explore", "Agent.act", "Agent.update_critic", "Agent.update_actor",
-    "Agent.update", "ReplayBuffer", "to_torch", "main", "choose_skill", "evaluate_and_log", "evaluate",
+    "Agent.update", "ReplayBuffer", "to_torch", "main", "choose_skill", "finish_run", "evaluate_and_log", "evaluate",
     # the plumbing
-    "resolve", "check_positive", "check_range", "check_schedule", "replay_capacity", "make_env", "open_run_dir",
-    "refuse_other_flags", "seed_everything", "LoopState", "save_checkpoint",
+    "resolve", "check_positive", "check_range", "check_schedule", "replay_capacity", "make_env", "finished_run",
+    "open_run_dir", "refuse_other_flags", "seed_everything", "LoopState", "checkpoint_if_due", "save_checkpoint",
     "restore_checkpoint", "save_snapshot", "load_snapshot", "load_pretrained", "atomic_save", "atomic_write_json",
     "RunLog", "write_config", "cpu_model", "cpu_info", "git_commit", "<main guard>", "SNAPSHOT_FORMAT",
     "RUN_CONTROL_FLAGS", "LOG_EVERY",
@@ -95,7 +95,7 @@ def test_diff_against_cic_stays_small(script):
 def test_main_fits_on_two_screens_and_plumbing_comes_last(script):
     text = source(script)
     main = blocks(script)["main"]
-    assert len(main.splitlines()) <= 120
+    assert len(main.splitlines()) <= 90  # the checkpoint step and the run's end are helpers
     plumbing = text.index("# PLUMBING")
     for name in ("Agent", "ReplayBuffer", "main", "evaluate"):  # the algorithm reads before the plumbing
         assert text.index(f"\nclass {name}" if name[0].isupper() else f"\ndef {name}(") < plumbing, name
