@@ -27,7 +27,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
@@ -47,6 +47,22 @@ ARCHITECTURE = ("hidden_dim", "icm_rep_dim")
 """flags a finetuning run takes from its snapshot (the shapes of the networks)"""
 LOG_EVERY = 1000
 """updates between two logs of the losses and rewards (their means over these updates)"""
+DEFAULTS: dict[str, dict[str, int | float | str]] = {
+    "num_train_frames": {"maze": 125_000, "URLB": 2_000_000, "finetuning": 100_000},  # maze: 2,500 episodes x 50
+    "batch_size": {"maze": 128, "URLB": 1024},
+    "hidden_dim": {"maze": 128, "URLB": 1024},
+    "icm_rep_dim": {"maze": 512, "URLB": 512},
+}
+"""The defaults that depend on the setting, {flag: {setting: value}}: what `resolve` gives a flag left at None (or
+at auto), by environment (the maze's, URLB's; finetuning's where it differs) or by the flag its docstring names. A
+finetuning run takes the ARCHITECTURE flags from its snapshot instead."""
+
+
+def by_setting(flag: str) -> object:
+    """--help's "(default: ...)" of a flag whose default depends on the setting: its row of DEFAULTS."""
+    row = "; ".join(f"{setting} {value}" for setting, value in DEFAULTS[flag].items())
+    also = "; finetuning a snapshot: its own" if flag in ARCHITECTURE else ""
+    return tyro.conf.arg(help_behavior_hint=lambda label: f"(default: {label} = {row}{also})")
 
 
 @dataclass
@@ -76,7 +92,7 @@ class Args:
     capture_video: bool = False
     """record videos of the evaluation episodes (URLB only) into the run folder"""
     run_dir: str | None = None
-    """the run folder (default: runs/<env_id>__<exp_name>__<seed>__<mode>)"""
+    """the run folder (None: runs/<env_id>__<exp_name>__<seed>__<mode>)"""
     resume: bool = False
     """continue the run in the run folder from its checkpoint.pt (a folder without one, or none: the run starts
     from frame 0, saying so; a finished run: nothing to do, and changed flags are refused as for an unfinished one)"""
@@ -91,10 +107,9 @@ class Args:
     progress: bool = True
     """show a tqdm progress bar"""
 
-    # Schedule (URLB's names; None = the default of the setting, see `resolve`)
-    num_train_frames: int | None = None
-    """frames to run (default: 125,000 on the maze = 2,500 episodes x 50; 2,000,000 URLB pretraining;
-    100,000 finetuning)"""
+    # Schedule (URLB's names)
+    num_train_frames: Annotated[int | None, by_setting("num_train_frames")] = None
+    """frames to run"""
     num_seed_frames: int = 4000
     """frames of uniformly random actions before the first update"""
     eval_every_frames: int = 10000
@@ -105,10 +120,10 @@ class Args:
     """frames at which pretraining writes snapshot_<frames>.pt (URLB); the last frame always writes one"""
 
     # DDPG (URLB)
-    batch_size: int | None = None
-    """mini-batch size (default: 1024 URLB, 128 maze)"""
-    hidden_dim: int | None = None
-    """hidden width of the actor, the critic and the ICM models (default: 1024 URLB, 128 maze)"""
+    batch_size: Annotated[int | None, by_setting("batch_size")] = None
+    """mini-batch size"""
+    hidden_dim: Annotated[int | None, by_setting("hidden_dim")] = None
+    """hidden width of the actor, the critic and the ICM models"""
     lr: float = 1e-4
     """Adam learning rate of every network"""
     nstep: int = 3
@@ -127,9 +142,8 @@ class Args:
     """replay capacity in transitions"""
 
     # ICM representation and entropy reward
-    icm_rep_dim: int | None = None
-    """width of the ICM trunk Linear(obs, rep) -> LayerNorm -> Tanh whose output is the entropy's space (default:
-    512; finetuning: the snapshot's)"""
+    icm_rep_dim: Annotated[int | None, by_setting("icm_rep_dim")] = None
+    """width of the ICM trunk Linear(obs, rep) -> LayerNorm -> Tanh whose output is the entropy's space"""
     knn_k: int = 12
     """neighbours of the particle entropy estimate"""
     knn_clip: float = 0.0
@@ -687,13 +701,13 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
     elif args.snapshot_path:
         raise ValueError(f"--snapshot-path is read only by finetuning (--mode finetune); pretraining starts from fresh "
                          f"networks: drop --snapshot-path {args.snapshot_path}")
-    big = not args.is_maze
+    kind = "maze" if args.is_maze else "URLB"  # the setting's column of DEFAULTS
     if args.num_train_frames is None:
-        args.num_train_frames = 100_000 if args.mode == "finetune" else 2_000_000 if big else 125_000
+        args.num_train_frames = DEFAULTS["num_train_frames"]["finetuning" if args.mode == "finetune" else kind]
     if args.batch_size is None:
-        args.batch_size = 1024 if big else 128
+        args.batch_size = DEFAULTS["batch_size"][kind]
     if args.hidden_dim is None:
-        args.hidden_dim = 1024 if big else 128
+        args.hidden_dim = DEFAULTS["hidden_dim"][kind]
     check_positive({"num_train_frames": args.num_train_frames, "batch_size": args.batch_size,
                     "hidden_dim": args.hidden_dim, "nstep": args.nstep, "update_every_steps": args.update_every_steps,
                     "num_eval_episodes": args.num_eval_episodes, "eval_every_frames": args.eval_every_frames,
@@ -763,7 +777,7 @@ def replay_capacity(args: Args) -> int:
 def resolve_algorithm(args: Args) -> None:
     """APT's defaults and checks, after those every script shares: the ICM width, kNN."""
     if args.icm_rep_dim is None:
-        args.icm_rep_dim = 512
+        args.icm_rep_dim = DEFAULTS["icm_rep_dim"]["maze" if args.is_maze else "URLB"]
     check_positive({"icm_rep_dim": args.icm_rep_dim, "knn_k": args.knn_k})
     check_range(args, {"knn_clip": (args.knn_clip >= 0, ">= 0")})
     if args.batch_size < 8:

@@ -23,7 +23,7 @@ SHARED = [
     "open_run_dir", "refuse_other_flags", "seed_everything", "LoopState", "checkpoint_if_due", "save_checkpoint",
     "restore_checkpoint", "save_snapshot", "load_snapshot", "load_pretrained", "atomic_save", "atomic_write_json",
     "RunLog", "write_config", "cpu_model", "cpu_info", "git_commit", "<main guard>", "SNAPSHOT_FORMAT",
-    "RUN_CONTROL_FLAGS", "LOG_EVERY",
+    "RUN_CONTROL_FLAGS", "LOG_EVERY", "by_setting",
 ]
 """top-level names (and Agent's methods) whose source must be identical in every script"""
 DIFF_BOUND = {"husd_ddpg": 115, "apt_ddpg": 185, "becl_ddpg": 190, "moss_ddpg": 170}
@@ -75,7 +75,8 @@ def test_the_blocks_a_script_may_change_are_the_only_others():
     out of the comparison above unnoticed."""
     own = {"Args", "Agent", "Agent.__init__", "Agent.update_representation", "Agent.intrinsic_reward",
            "Agent.representation_and_reward", "Agent.modules", "Agent.pretrained", "sample_skill", "sweep_skills",
-           "skill_for_step", "maze_rollouts", "maze_report", "resolve_algorithm", "check_finite", "ARCHITECTURE"}
+           "skill_for_step", "maze_rollouts", "maze_report", "resolve_algorithm", "check_finite", "ARCHITECTURE",
+           "DEFAULTS"}
     extra = {"husd_ddpg": {"CIC", "cpc_loss", "raw_skill_scale"}, "cic_ddpg": {"CIC", "cpc_loss"},
              "apt_ddpg": {"ICM", "icm_loss"}, "becl_ddpg": {"BeCL", "becl_loss"},
              "moss_ddpg": {"CIC", "cpc_loss", "part_steps", "is_control", "control_rows"}}
