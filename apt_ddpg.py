@@ -162,7 +162,7 @@ class Args:
     # No skills: the policy sees the observation only (empty skill vectors keep the plumbing of the other
     # scripts); finetuning acts randomly for its first num_seed_frames
     skill_dim: int = field(default=0, init=False)
-    skill_type: str = field(default="none", init=False)
+    skill_type: Literal["none"] = field(default="none", init=False)
     update_skill_every_step: int = field(default=50, init=False)
     sweep_steps_per_skill: int = field(default=50, init=False)
 

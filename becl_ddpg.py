@@ -164,8 +164,8 @@ class Args:
     num_eval_trajectories: int = 20
     """trajectories per skill sampled at the end of a maze run (with the exploration noise)"""
 
-    skill_type: str = field(default="onehot", init=False)
-    """BeCL's skills are one-hot"""
+    skill_type: Literal["onehot", "none"] = field(default="onehot", init=False)
+    """BeCL's skills are one-hot (none: the from-scratch control's, which --from-scratch sets)"""
 
     # Filled in by `resolve`
     run_name: str = field(default="", init=False)

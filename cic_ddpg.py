@@ -146,8 +146,9 @@ class Args:
     # Skills
     skill_dim: Annotated[int | None, by_setting("skill_dim")] = None
     """skill dimension (its default by --skill-type)"""
-    skill_type: Annotated[Literal["auto", "uniform", "onehot"], by_setting("skill_type")] = "auto"
-    """uniform: z ~ U[0,1]^skill_dim; onehot: one of skill_dim one-hot skills; auto: by environment"""
+    skill_type: Annotated[Literal["auto", "uniform", "onehot", "none"], by_setting("skill_type")] = "auto"
+    """uniform: z ~ U[0,1]^skill_dim; onehot: one of skill_dim one-hot skills; auto: by environment; none: no skills,
+    the from-scratch control's (--from-scratch sets it; refused without)"""
     update_skill_every_step: int = 50
     """resample the skill every this many steps and at every reset (one skill per 50-step maze episode)"""
 
@@ -793,6 +794,8 @@ def replay_capacity(args: Args) -> int:
 
 def resolve_algorithm(args: Args) -> None:
     """CIC's defaults and checks, after those every script shares: the skills by environment, kNN."""
+    if args.skill_type == "none" and not args.from_scratch:  # the control's, which `resolve` sets
+        raise ValueError("--skill-type none is only for --from-scratch, which sets it; allowed: auto, uniform, onehot")
     kind = "maze" if args.is_maze else "URLB"  # the setting's column of DEFAULTS
     if args.skill_type == "auto":
         args.skill_type = DEFAULTS["skill_type"][kind]

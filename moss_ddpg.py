@@ -148,9 +148,10 @@ class Args:
     # Skills: MOSS's `half` layout, the explore mode draws the first half of the vector, control the second
     skill_dim: Annotated[int | None, by_setting("skill_dim")] = None
     """length of the skill vector, two halves (its default by --skill-type)"""
-    skill_type: Annotated[Literal["auto", "uniform", "onehot"], by_setting("skill_type")] = "auto"
+    skill_type: Annotated[Literal["auto", "uniform", "onehot", "none"], by_setting("skill_type")] = "auto"
     """uniform: the mode's half ~ U[0,1]^(skill_dim/2), the other half 0; onehot: the mode's half is one of
-    skill_dim/2 one-hot skills; auto: by environment"""
+    skill_dim/2 one-hot skills; auto: by environment; none: no skills, the from-scratch control's (--from-scratch
+    sets it; refused without)"""
     update_skill_every_step: int = 50
     """resample the skill every this many steps, at every reset and at every mode switch"""
     partitions: float = 2.0
@@ -839,6 +840,8 @@ def replay_capacity(args: Args) -> int:
 def resolve_algorithm(args: Args) -> None:
     """MOSS's defaults and checks, after those every script shares: the skills by environment (two halves), the
     parts of an episode, kNN."""
+    if args.skill_type == "none" and not args.from_scratch:  # the control's, which `resolve` sets
+        raise ValueError("--skill-type none is only for --from-scratch, which sets it; allowed: auto, uniform, onehot")
     kind = "maze" if args.is_maze else "URLB"  # the setting's column of DEFAULTS
     if args.skill_type == "auto":
         args.skill_type = DEFAULTS["skill_type"][kind]

@@ -55,6 +55,7 @@ def refused(script, tmp_path, match, **kw):
     ({"cpc_temperature": 0.0}, r"--cpc-temperature must be finite and > 0, got 0.0"),
     ({"becl_temperature": -1.0}, r"--becl-temperature must be finite and > 0, got -1.0"),
     ({"knn_clip": float("inf")}, r"--knn-clip must be finite and >= 0, got inf"),
+    ({"skill_type": "none"}, r"--skill-type none is only for --from-scratch, which sets it; allowed: auto, uniform"),
 ])
 def test_bad_flags_are_refused_before_the_run_folder(script, tmp_path, kw, match):
     if not all(has_flag(script, k) for k in kw):
@@ -120,6 +121,7 @@ def test_an_unknown_mujoco_gl_is_one_clear_error(monkeypatch, value):
     (["--env-id", "walker"], {"MUJOCO_GL": "bogus"}, "error: MUJOCO_GL='bogus' is not a rendering backend"),
     (["--threads", "-1"], {}, "error: these flags must be integers >= 0: --threads=-1"),
     (["--lr", "inf"], {}, "error: --lr must be finite and > 0, got inf"),
+    (["--skill-type", "none"], {}, "error: --skill-type none is only for --from-scratch"),  # a value of the Literal
 ])
 def test_the_command_line_prints_one_error_line_and_writes_nothing(tmp_path, flags, env, match):
     out = subprocess.run([sys.executable, str(ROOT / "husd_ddpg.py"), *flags, "--run-dir", str(tmp_path / "r"),
