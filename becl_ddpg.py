@@ -9,9 +9,10 @@ Where BeCL lives (the rest is the DDPG core every script shares):
   then `intrinsic_reward`, r_i = exp(-loss_i), on the last batch;
 - `Args` under "BeCL's contrastive representation and reward" and `resolve_algorithm`: its flags and checks.
 
-Read top to bottom: Args, the networks, the agent (this algorithm's steps first, then URLB's DDPG update),
-replay and skills, the loop (`main`), evaluation. Below the PLUMBING line (flag checks, run folders,
-snapshots and checkpoints, logging, errors) nothing is about the algorithm: a reader may stop there.
+Read top to bottom: `DEFAULTS` (the defaults that depend on the setting) and Args, the networks, the agent (this
+algorithm's steps first, then URLB's DDPG update), replay and skills, the loop (`main`, its end `finish_run`),
+evaluation. Below the PLUMBING line (flag checks, run folders, snapshots and checkpoints, logging, errors) nothing
+is about the algorithm: a reader may stop there.
 """
 
 from __future__ import annotations

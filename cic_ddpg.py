@@ -8,9 +8,10 @@ Where CIC lives (the rest is the DDPG core every script shares):
 - `mmd.particle_entropy_reward` (mmd.py:429-456) and `mmd.RunningMeanStd`
   (mmd.py:394-426): the kNN entropy and the running statistics that normalise it.
 
-Read top to bottom: Args, the networks, the agent (this algorithm's steps first, then URLB's DDPG update),
-replay and skills, the loop (`main`), evaluation. Below the PLUMBING line (flag checks, run folders,
-snapshots and checkpoints, logging, errors) nothing is about the algorithm: a reader may stop there.
+Read top to bottom: `DEFAULTS` (the defaults that depend on the setting) and Args, the networks, the agent (this
+algorithm's steps first, then URLB's DDPG update), replay and skills, the loop (`main`, its end `finish_run`),
+evaluation. Below the PLUMBING line (flag checks, run folders, snapshots and checkpoints, logging, errors) nothing
+is about the algorithm: a reader may stop there.
 """
 
 from __future__ import annotations

@@ -9,9 +9,10 @@ Where HUSD lives (the rest is CIC's script: `diff cic_ddpg.py husd_ddpg.py` show
   `mmd.particle_entropy_reward` (mmd.py:429-456): CIC's entropy term r_entropy;
 - `Args` under "HUSD's disentanglement reward", `raw_skill_scale` and `resolve_algorithm`: its flags and checks.
 
-Read top to bottom: Args, the networks, the agent (this algorithm's steps first, then URLB's DDPG update),
-replay and skills, the loop (`main`), evaluation. Below the PLUMBING line (flag checks, run folders,
-snapshots and checkpoints, logging, errors) nothing is about the algorithm: a reader may stop there.
+Read top to bottom: `DEFAULTS` (the defaults that depend on the setting) and Args, the networks, the agent (this
+algorithm's steps first, then URLB's DDPG update), replay and skills, the loop (`main`, its end `finish_run`),
+evaluation. Below the PLUMBING line (flag checks, run folders, snapshots and checkpoints, logging, errors) nothing
+is about the algorithm: a reader may stop there.
 """
 
 from __future__ import annotations

@@ -54,6 +54,8 @@ def blocks(script):
                 out.update({f"Agent.{m.name}": segment(m) for m in node.body if isinstance(m, ast.FunctionDef)})
         elif isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Name):
             out[node.targets[0].id] = segment(node)
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):  # DEFAULTS: dict[...] = ...
+            out[node.target.id] = segment(node)
         elif isinstance(node, ast.If) and "__main__" in segment(node.test):
             out["<main guard>"] = segment(node)
     return out
@@ -77,7 +79,7 @@ def test_the_blocks_a_script_may_change_are_the_only_others():
            "Agent.representation_and_reward", "Agent.modules", "Agent.pretrained", "sample_skill", "sweep_skills",
            "skill_for_step", "maze_rollouts", "maze_report", "resolve_algorithm", "check_finite", "ARCHITECTURE",
            "DEFAULTS"}
-    extra = {"husd_ddpg": {"CIC", "cpc_loss", "raw_skill_scale"}, "cic_ddpg": {"CIC", "cpc_loss"},
+    extra = {"husd_ddpg": {"CIC", "cpc_loss", "raw_skill_scale", "URLB_LAMBDA"}, "cic_ddpg": {"CIC", "cpc_loss"},
              "apt_ddpg": {"ICM", "icm_loss"}, "becl_ddpg": {"BeCL", "becl_loss"},
              "moss_ddpg": {"CIC", "cpc_loss", "part_steps", "is_control", "control_rows"}}
     for script in SCRIPTS:
