@@ -9,9 +9,10 @@ Where BeCL lives (the rest is the DDPG core every script shares):
   then `intrinsic_reward`, r_i = exp(-loss_i), on the last batch;
 - `Args` under "BeCL's contrastive representation and reward" and `resolve_algorithm`: its flags and checks.
 
-Read top to bottom: Args, the networks, the agent (this algorithm's steps first, then URLB's DDPG update),
-replay and skills, the loop (`main`), evaluation. Below the PLUMBING line (flag checks, run folders,
-snapshots and checkpoints, logging, errors) nothing is about the algorithm: a reader may stop there.
+Read top to bottom: `DEFAULTS` (the defaults that depend on the setting) and Args, the networks, the agent (this
+algorithm's steps first, then URLB's DDPG update), replay and skills, the loop (`main`, its end `finish_run`),
+evaluation. Below the PLUMBING line (flag checks, run folders, snapshots and checkpoints, logging, errors) nothing
+is about the algorithm: a reader may stop there.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
@@ -47,6 +48,22 @@ ARCHITECTURE = ("hidden_dim", "skill_dim")
 """flags a finetuning run takes from its snapshot (the shapes of the networks)"""
 LOG_EVERY = 1000
 """updates between two logs of the losses and rewards (their means over these updates)"""
+DEFAULTS: dict[str, dict[str, int | float | str]] = {
+    "num_train_frames": {"maze": 125_000, "URLB": 2_000_000, "finetuning": 100_000},  # maze: 2,500 episodes x 50
+    "batch_size": {"maze": 128, "URLB": 1024},
+    "hidden_dim": {"maze": 128, "URLB": 1024},
+    "skill_dim": {"maze": 10, "URLB": 16},
+}
+"""The defaults that depend on the setting, {flag: {setting: value}}: what `resolve` gives a flag left at None (or
+at auto), by environment (the maze's, URLB's; finetuning's where it differs) or by the flag its docstring names. A
+finetuning run takes the ARCHITECTURE flags from its snapshot instead."""
+
+
+def by_setting(flag: str) -> object:
+    """--help's "(default: ...)" of a flag whose default depends on the setting: its row of DEFAULTS."""
+    row = "; ".join(f"{setting} {value}" for setting, value in DEFAULTS[flag].items())
+    also = "; finetuning a snapshot: its own" if flag in ARCHITECTURE else ""
+    return tyro.conf.arg(help_behavior_hint=lambda label: f"(default: {label} = {row}{also})")
 
 
 @dataclass
@@ -76,7 +93,7 @@ class Args:
     capture_video: bool = False
     """record videos of the evaluation episodes (URLB only) into the run folder"""
     run_dir: str | None = None
-    """the run folder (default: runs/<env_id>__<exp_name>__<seed>__<mode>)"""
+    """the run folder (None: runs/<env_id>__<exp_name>__<seed>__<mode>)"""
     resume: bool = False
     """continue the run in the run folder from its checkpoint.pt (a folder without one, or none: the run starts
     from frame 0, saying so; a finished run: nothing to do, and changed flags are refused as for an unfinished one)"""
@@ -91,10 +108,9 @@ class Args:
     progress: bool = True
     """show a tqdm progress bar"""
 
-    # Schedule (URLB's names; None = the default of the setting, see `resolve`)
-    num_train_frames: int | None = None
-    """frames to run (default: 125,000 on the maze = 2,500 episodes x 50; 2,000,000 URLB pretraining;
-    100,000 finetuning)"""
+    # Schedule (URLB's names)
+    num_train_frames: Annotated[int | None, by_setting("num_train_frames")] = None
+    """frames to run"""
     num_seed_frames: int = 4000
     """frames before the first update, of uniformly random actions (pretraining; finetuning without a skill sweep);
     finetuning's skill sweep acts with the policy and lasts skill_dim x sweep_steps_per_skill frames"""
@@ -106,10 +122,10 @@ class Args:
     """frames at which pretraining writes snapshot_<frames>.pt (URLB); the last frame always writes one"""
 
     # DDPG (URLB)
-    batch_size: int | None = None
-    """mini-batch size (default: 1024 URLB, 128 maze)"""
-    hidden_dim: int | None = None
-    """hidden width of the actor, the critic and the BeCL networks (default: 1024 URLB, 128 maze)"""
+    batch_size: Annotated[int | None, by_setting("batch_size")] = None
+    """mini-batch size"""
+    hidden_dim: Annotated[int | None, by_setting("hidden_dim")] = None
+    """hidden width of the actor, the critic and the BeCL networks"""
     lr: float = 1e-4
     """Adam learning rate of every network"""
     nstep: int = 3
@@ -128,8 +144,8 @@ class Args:
     """replay capacity in transitions"""
 
     # Skills
-    skill_dim: int | None = None
-    """number of one-hot skills (default: 16 URLB, 10 maze)"""
+    skill_dim: Annotated[int | None, by_setting("skill_dim")] = None
+    """number of one-hot skills"""
     update_skill_every_step: int = 50
     """resample the skill every this many steps and at every reset (one skill per 50-step maze episode)"""
 
@@ -141,7 +157,7 @@ class Args:
 
     # Finetuning
     sweep_steps_per_skill: int | None = None
-    """steps per swept one-hot skill at the start of finetuning (default: num_seed_frames // skill_dim)"""
+    """steps per swept one-hot skill at the start of finetuning (None: num_seed_frames // skill_dim)"""
     expert_table: Literal["husd", "urlb"] = "husd"
     """expert scores that normalise finetuning returns (HUSD paper Table 4, or URLB's table)"""
 
@@ -149,8 +165,8 @@ class Args:
     num_eval_trajectories: int = 20
     """trajectories per skill sampled at the end of a maze run (with the exploration noise)"""
 
-    skill_type: str = field(default="onehot", init=False)
-    """BeCL's skills are one-hot"""
+    skill_type: Literal["onehot", "none"] = field(default="onehot", init=False)
+    """BeCL's skills are one-hot (none: the from-scratch control's, which --from-scratch sets)"""
 
     # Filled in by `resolve`
     run_name: str = field(default="", init=False)
@@ -451,11 +467,7 @@ def main(args: Args) -> dict:
     args, snapshot = resolve(args)
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.run_name
     if args.resume and (run_dir / "done.json").exists():  # complete: nothing to do, if the flags agree
-        config = run_dir / "config.json"
-        if config.exists():
-            refuse_other_flags(args, json.loads(config.read_text()), f"the finished run in {run_dir}")
-        print(f"{run_dir} is already complete (done.json); nothing to do")
-        return json.loads((run_dir / "done.json").read_text())
+        return finished_run(args, run_dir)
     checkpoint = open_run_dir(args, run_dir)  # what a --resume continues from, or None
 
     device = seed_everything(args)
@@ -483,8 +495,7 @@ def main(args: Args) -> dict:
     skill = np.zeros(args.skill_dim, dtype=np.float32)  # set at the first step
     ep_return, ep_len, first = 0.0, 0, True
     while loop.step < args.num_train_frames:
-        # skill: pretraining draws them (a new one every update_skill_every_step steps); finetuning tries the
-        # candidates one after the other, then keeps the best
+        # skill: pretraining draws them; finetuning tries the candidates one after the other, then keeps the best
         if args.mode == "pretrain":
             skill = skill_for_step(args, loop.rng, skill, ep_len, episode_steps)
         elif loop.step < sweep_len:
@@ -531,14 +542,27 @@ def main(args: Args) -> dict:
             log.scalar("charts/episodic_return", ep_return, loop.step)
             log.scalar("charts/episodic_length", ep_len, loop.step)
             loop.episode += 1
-            if loop.next_ckpt is not None and loop.next_ckpt <= loop.step < args.num_train_frames:
-                loop.next_ckpt += args.checkpoint_every * max(1, (loop.step - loop.next_ckpt) // args.checkpoint_every
-                                                              + 1)
-                check_finite(loop.sums, loop.step)  # never checkpoint a diverged run: the last good checkpoint stays
-                log.write_scalars()
-                save_checkpoint(run_dir, args, agent, rb, loop, env, eval_env, time.time() - start_time)
+            checkpoint_if_due(run_dir, args, agent, rb, loop, env, eval_env, log, start_time)
             obs, _ = env.reset()
             ep_return, ep_len, first = 0.0, 0, True
+    return finish_run(run_dir, args, agent, env, eval_env, loop, log, bar, start_time)
+
+
+def choose_skill(candidates: np.ndarray, loop: LoopState, log: RunLog, bar: tqdm) -> None:
+    """The end of the finetuning sweep: keep the candidate with the best mean reward per step."""
+    best = int(np.argmax(loop.sweep_scores))
+    loop.chosen_skill = candidates[best]
+    for k, v in enumerate(loop.sweep_scores):
+        log.scalar("charts/skill_sweep_reward", v, k)
+    log.scalar("charts/chosen_skill_index", best, loop.step)
+    bar.write(f"skill sweep: best of {len(candidates)} is #{best} (mean reward {loop.sweep_scores[best]:.4f})")
+
+
+def finish_run(run_dir: Path, args: Args, agent: Agent, env, eval_env, loop: LoopState, log: RunLog, bar: tqdm,
+               start_time: float) -> dict:
+    """The end of a run: the last frame's evaluation (URLB), pretraining's final snapshot, the maze's trajectories
+    and metrics, then done.json (the checkpoint goes: snapshots and the logs hold what is needed). Returns done.json;
+    `start_time`: when this process's training began."""
     check_finite(loop.sums, loop.step)
     if not args.is_maze and loop.step % args.eval_every_frames != 0:  # the last frame's, counted in the timings
         evaluate_and_log(agent, eval_env, args, loop, log, bar)
@@ -547,10 +571,9 @@ def main(args: Args) -> dict:
     # time_s: the whole run across resumes (None if an earlier process did not record its share)
     this_process = time.time() - start_time
     result: dict = {"frames": loop.step, "time_s": None if loop.elapsed_s is None else loop.elapsed_s + this_process,
-                    "time_s_this_process": this_process, "eval_time_s": loop.eval_s,
-                    "cpu_info": cpu_info()}
+                    "time_s_this_process": this_process, "eval_time_s": loop.eval_s, "cpu_info": cpu_info()}
     if args.mode == "pretrain":
-        save_snapshot(agent, args, obs_dim, act_dim, loop.step, run_dir)
+        save_snapshot(agent, args, env.observation_space.shape[0], env.action_space.shape[0], loop.step, run_dir)
     if args.is_maze:
         result.update(maze_report(agent, args, run_dir))
         print(f"coverage (bins 0.5 / 0.1): {result['coverage_0.5']:.3f} / {result['coverage_0.1']:.3f}; skill accuracy "
@@ -563,16 +586,6 @@ def main(args: Args) -> dict:
     atomic_write_json(run_dir / "done.json", result)
     (run_dir / "checkpoint.pt").unlink(missing_ok=True)  # complete: snapshots and the logs hold what is needed
     return result
-
-
-def choose_skill(candidates: np.ndarray, loop: LoopState, log: RunLog, bar: tqdm) -> None:
-    """The end of the finetuning sweep: keep the candidate with the best mean reward per step."""
-    best = int(np.argmax(loop.sweep_scores))
-    loop.chosen_skill = candidates[best]
-    for k, v in enumerate(loop.sweep_scores):
-        log.scalar("charts/skill_sweep_reward", v, k)
-    log.scalar("charts/chosen_skill_index", best, loop.step)
-    bar.write(f"skill sweep: best of {len(candidates)} is #{best} (mean reward {loop.sweep_scores[best]:.4f})")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -695,13 +708,13 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
     elif args.snapshot_path:
         raise ValueError(f"--snapshot-path is read only by finetuning (--mode finetune); pretraining starts from fresh "
                          f"networks: drop --snapshot-path {args.snapshot_path}")
-    big = not args.is_maze
+    kind = "maze" if args.is_maze else "URLB"  # the setting's column of DEFAULTS
     if args.num_train_frames is None:
-        args.num_train_frames = 100_000 if args.mode == "finetune" else 2_000_000 if big else 125_000
+        args.num_train_frames = DEFAULTS["num_train_frames"]["finetuning" if args.mode == "finetune" else kind]
     if args.batch_size is None:
-        args.batch_size = 1024 if big else 128
+        args.batch_size = DEFAULTS["batch_size"][kind]
     if args.hidden_dim is None:
-        args.hidden_dim = 1024 if big else 128
+        args.hidden_dim = DEFAULTS["hidden_dim"][kind]
     check_positive({"num_train_frames": args.num_train_frames, "batch_size": args.batch_size,
                     "hidden_dim": args.hidden_dim, "nstep": args.nstep, "update_every_steps": args.update_every_steps,
                     "num_eval_episodes": args.num_eval_episodes, "eval_every_frames": args.eval_every_frames,
@@ -772,7 +785,7 @@ def resolve_algorithm(args: Args) -> None:
     """BeCL's defaults and checks, after those every script shares: the number of skills by environment, the
     steps per swept skill, the contrastive steps."""
     if args.skill_dim is None:
-        args.skill_dim = 10 if args.is_maze else 16
+        args.skill_dim = DEFAULTS["skill_dim"]["maze" if args.is_maze else "URLB"]
     if args.sweep_steps_per_skill is None:
         args.sweep_steps_per_skill = max(1, args.num_seed_frames // max(1, args.skill_dim))
     positive = {"skill_dim": args.skill_dim, "update_skill_every_step": args.update_skill_every_step,
@@ -794,6 +807,16 @@ def make_env(args: Args, seed: int, video_dir: Path | None = None):
     import urlb_env
 
     return urlb_env.make_env(args.env_id, seed, capture_video=video_dir is not None, video_dir=video_dir)
+
+
+def finished_run(args: Args, run_dir: Path) -> dict:
+    """--resume of a complete run (done.json): nothing to do, if the flags agree with its config.json. Returns its
+    done.json."""
+    config = run_dir / "config.json"
+    if config.exists():
+        refuse_other_flags(args, json.loads(config.read_text()), f"the finished run in {run_dir}")
+    print(f"{run_dir} is already complete (done.json); nothing to do")
+    return json.loads((run_dir / "done.json").read_text())
 
 
 def open_run_dir(args: Args, run_dir: Path) -> dict | None:
@@ -884,6 +907,17 @@ class LoopState:
                    gen_eval=torch.Generator(device=device).manual_seed(args.seed + 1),
                    sweep_scores=np.zeros(num_candidates), chosen_skill=None, n_updates=0, sums={}, elapsed_s=0.0,
                    eval_s=0.0)
+
+
+def checkpoint_if_due(run_dir: Path, args: Args, agent: Agent, rb: ReplayBuffer, loop: LoopState, env, eval_env,
+                      log: RunLog, start_time: float) -> None:
+    """At an episode end: checkpoint.pt and scalars.csv when the loop has reached the next checkpoint's frame (never
+    at the last frame: the run's end writes what it needs); `start_time`: when this process's training began."""
+    if loop.next_ckpt is not None and loop.next_ckpt <= loop.step < args.num_train_frames:
+        loop.next_ckpt += args.checkpoint_every * max(1, (loop.step - loop.next_ckpt) // args.checkpoint_every + 1)
+        check_finite(loop.sums, loop.step)  # never checkpoint a diverged run: the last good checkpoint stays
+        log.write_scalars()
+        save_checkpoint(run_dir, args, agent, rb, loop, env, eval_env, time.time() - start_time)
 
 
 def save_checkpoint(run_dir: Path, args: Args, agent: Agent, rb: ReplayBuffer, loop: LoopState, env, eval_env,

@@ -17,13 +17,13 @@ ROOT = Path(__file__).resolve().parent.parent
 SHARED = [
     # the DDPG core, replay, the loop and evaluation
     "weight_init", "mlp", "Actor", "Critic", "explore", "Agent.act", "Agent.update_critic", "Agent.update_actor",
-    "Agent.update", "ReplayBuffer", "to_torch", "main", "choose_skill", "evaluate_and_log", "evaluate",
+    "Agent.update", "ReplayBuffer", "to_torch", "main", "choose_skill", "finish_run", "evaluate_and_log", "evaluate",
     # the plumbing
-    "resolve", "check_positive", "check_range", "check_schedule", "replay_capacity", "make_env", "open_run_dir",
-    "refuse_other_flags", "seed_everything", "LoopState", "save_checkpoint",
+    "resolve", "check_positive", "check_range", "check_schedule", "replay_capacity", "make_env", "finished_run",
+    "open_run_dir", "refuse_other_flags", "seed_everything", "LoopState", "checkpoint_if_due", "save_checkpoint",
     "restore_checkpoint", "save_snapshot", "load_snapshot", "load_pretrained", "atomic_save", "atomic_write_json",
     "RunLog", "write_config", "cpu_model", "cpu_info", "git_commit", "<main guard>", "SNAPSHOT_FORMAT",
-    "RUN_CONTROL_FLAGS", "LOG_EVERY",
+    "RUN_CONTROL_FLAGS", "LOG_EVERY", "by_setting",
 ]
 """top-level names (and Agent's methods) whose source must be identical in every script"""
 DIFF_BOUND = {"husd_ddpg": 115, "apt_ddpg": 185, "becl_ddpg": 190, "moss_ddpg": 170}
@@ -54,6 +54,8 @@ def blocks(script):
                 out.update({f"Agent.{m.name}": segment(m) for m in node.body if isinstance(m, ast.FunctionDef)})
         elif isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Name):
             out[node.targets[0].id] = segment(node)
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):  # DEFAULTS: dict[...] = ...
+            out[node.target.id] = segment(node)
         elif isinstance(node, ast.If) and "__main__" in segment(node.test):
             out["<main guard>"] = segment(node)
     return out
@@ -75,8 +77,9 @@ def test_the_blocks_a_script_may_change_are_the_only_others():
     out of the comparison above unnoticed."""
     own = {"Args", "Agent", "Agent.__init__", "Agent.update_representation", "Agent.intrinsic_reward",
            "Agent.representation_and_reward", "Agent.modules", "Agent.pretrained", "sample_skill", "sweep_skills",
-           "skill_for_step", "maze_rollouts", "maze_report", "resolve_algorithm", "check_finite", "ARCHITECTURE"}
-    extra = {"husd_ddpg": {"CIC", "cpc_loss", "raw_skill_scale"}, "cic_ddpg": {"CIC", "cpc_loss"},
+           "skill_for_step", "maze_rollouts", "maze_report", "resolve_algorithm", "check_finite", "ARCHITECTURE",
+           "DEFAULTS"}
+    extra = {"husd_ddpg": {"CIC", "cpc_loss", "raw_skill_scale", "URLB_LAMBDA"}, "cic_ddpg": {"CIC", "cpc_loss"},
              "apt_ddpg": {"ICM", "icm_loss"}, "becl_ddpg": {"BeCL", "becl_loss"},
              "moss_ddpg": {"CIC", "cpc_loss", "part_steps", "is_control", "control_rows"}}
     for script in SCRIPTS:
@@ -95,7 +98,7 @@ def test_diff_against_cic_stays_small(script):
 def test_main_fits_on_two_screens_and_plumbing_comes_last(script):
     text = source(script)
     main = blocks(script)["main"]
-    assert len(main.splitlines()) <= 120
+    assert len(main.splitlines()) <= 90  # the checkpoint step and the run's end are helpers
     plumbing = text.index("# PLUMBING")
     for name in ("Agent", "ReplayBuffer", "main", "evaluate"):  # the algorithm reads before the plumbing
         assert text.index(f"\nclass {name}" if name[0].isupper() else f"\ndef {name}(") < plumbing, name
