@@ -60,7 +60,7 @@ def test_pages_name_no_history_and_no_placeholders():
 
 def test_readme_is_short_and_starts_with_the_commands():
     lines = (ROOT / "README.md").read_text().splitlines()
-    assert len(lines) <= 200
+    assert len(lines) <= 140  # the set-up, the commands, the ledger, the algorithms, a headline table per study
     first_block = "\n".join(lines[: next(i for i, line in enumerate(lines) if line.startswith("## Algorithms"))])
     for command in ("pip install -r requirements.txt", "python husd_ddpg.py", "pytest"):
         assert command in first_block
@@ -425,9 +425,7 @@ def test_urlb_reduced_paper_order_table_is_the_reports():
 
 # every generated table of the pages: (kind, file) in page order; deleting a marker, or its table, fails here
 MARKERS = {
-    "README.md": [("verdicts", "results/maze/summary.json"),
-                  ("verdicts", "results/urlb_reduced/walker/comparisons.json"),
-                  ("verdicts", "results/urlb_reduced/quadruped/comparisons.json")],
+    "README.md": [("verdicts", "results/urlb_reduced/quadruped/comparisons.json")],
     "maze_study.md": [("verdicts", "results/maze/summary.json")] * 5,
     "urlb.md": [("verdicts", "results/urlb_scratch/clamp/comparisons.json"),
                 ("verdicts", "results/urlb_scratch/walk_sets/comparisons.json"),
