@@ -89,7 +89,7 @@ def test_ledger_on_constructed_reports(tmp_path, verdict, want):
         assert row.evidence is None and ledger.link(row.evidence, ledger.PAGE) == "—"
         return
     assert row.husd == "HUSD (λ=1000), HSIC U-statistic"
-    assert row.scale == "walker (1 tasks), width 64, 30k pretraining frames, 1 seeds"
+    assert row.scale == "walker (1 task), width 64, 30k pretraining frames, 1 seed"
     assert row.last3 == "cannot tell" + ("" if want == "cannot tell" else " (differs)")
     assert row.cluster == want and row.borderline == ("yes" if verdict == "ahead" else "no")
 

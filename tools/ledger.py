@@ -168,6 +168,9 @@ CLAIMS = (
     Claim('"HUSD consistently surpasses CIC": quadruped (IQM over its 4 tasks)', "Sec. 4.2.2, Table 4", QUADRUPED,
           ("HUSD (λ=1000) vs CIC",),
           readme="URLB: HUSD above CIC on quadruped (Table 4), at walker's λ (1000; quadruped's own is 100)"),
+    Claim('"HUSD consistently surpasses CIC": quadruped, HUSD at quadruped\'s own λ (100, its pilot\'s choice)',
+          "Sec. 4.2.2, Table 4", QUADRUPED, ("HUSD (λ=100) vs CIC",),
+          readme="URLB: the same at quadruped's own λ (100)"),
     Claim('"HUSD consistently surpasses CIC": jaco', "Sec. 4.2.2, Table 4", untested="jaco's 4 tasks"),
     Claim('"HUSD consistently surpasses CIC": walker and quadruped together (IQM over 8 tasks)',
           "Sec. 4.2.2, Table 4", ALL, ("HUSD (λ=1000) vs CIC",)),
@@ -300,8 +303,9 @@ def read_urlb(root: Path, claim: Claim, report: dict, row: Row) -> None:
         width = one({c["hidden_dim"] for c in cfgs}, "the width")
         train = one({c["num_train_frames"] for c in cfgs}, "the frames")
         seeds = {c["seed"] for c in cfgs}
-        row.scale = (f"{' + '.join(domains)} ({len(report['tasks'])} tasks), width {width}, {frames(train)} "
-                     f"pretraining frames, {len(seeds)} seeds")
+        n = len(report["tasks"])
+        row.scale = (f"{' + '.join(domains)} ({n} task{'s' if n != 1 else ''}), width {width}, {frames(train)} "
+                     f"pretraining frames, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}")
     if claim.tasks_of:
         c = found[0]
         per = [c["per_task"][t]["by_rule"] for t in report["tasks"]] if c else []
