@@ -94,6 +94,10 @@ def test_summary_counts_changed_choices_and_the_loss():
     assert (s["runs"], s["same_choice"], s["logged_choice_is_argmax"]) == (2, 1, 2)
     assert s["mean_loss"] == pytest.approx(((0.4 - 0.3) + 0.0) / 2)
     assert (s["first_back_to_back"], s["first_reset"]) == (2, 2)  # every index is among the first 4
+    assert "repeat_same_choice" not in s  # no second reset scored
+    rows[0].reset_repeat, rows[1].reset_repeat = [0.1, 0.3, 0.2], [0.0, 0.1, 0.3]  # choices #1, #2; rho -0.5, 1
+    (s,) = skill_sweep.summary(rows)
+    assert s["repeat_same_choice"] == 1 and s["median_rho_repeat"] == pytest.approx((-0.5 + 1.0) / 2)
 
 
 @pytest.mark.slow

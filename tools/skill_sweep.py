@@ -56,6 +56,9 @@ class Args:
     """where skill_sweep.json and skill_sweep.md go"""
     domains: tuple[str, ...] = ("walker", "quadruped")
     """only finetuning runs on these domains' tasks"""
+    repeat: bool = False
+    """also score every candidate from a second reset (seed + 1: another initial state, another noise stream), to
+    measure how much one reset's scores and choice are themselves chance"""
 
 
 @dataclass
@@ -72,6 +75,8 @@ class Rescored:
     """the scores the run logged (the paper's sweep)"""
     reset: list[float]
     """the same candidates, each from the same reset"""
+    reset_repeat: list[float] | None = None
+    """with --repeat: the same from a reset with seed + 1"""
 
 
 # --- the two sweeps -------------------------------------------------------------------------------------------------
@@ -155,7 +160,7 @@ def finetuning_runs(studies: tuple[str, ...], domains: tuple[str, ...]) -> list[
     return found
 
 
-def rescore(run: Path, snapshot: Path) -> Rescored:
+def rescore(run: Path, snapshot: Path, repeat: bool = False) -> Rescored:
     config = json.loads((run / "config.json").read_text())
     mod, args, agent, snap = load_agent(snapshot)
     a = finetune_args(args, config["env_id"])
@@ -169,9 +174,11 @@ def rescore(run: Path, snapshot: Path) -> Rescored:
                          "candidates")
     seed = int(config["seed"])
     reset = from_reset(mod, a, agent, candidates, seed)
+    again = from_reset(mod, a, agent, candidates, seed + 1) if repeat else None
     return Rescored(run=portable(run), snapshot=portable(snapshot), method=config["exp_name"],
                     domain=snap["domain"], task=config["env_id"], seed=seed, logged_choice=chosen,
-                    back_to_back=logged, reset=[round(float(v), 6) for v in reset])
+                    back_to_back=logged, reset=[round(float(v), 6) for v in reset],
+                    reset_repeat=None if again is None else [round(float(v), 6) for v in again])
 
 
 def portable(path: Path) -> str:
@@ -180,13 +187,22 @@ def portable(path: Path) -> str:
 
 
 # --- the summary ----------------------------------------------------------------------------------------------------
+def rank_corr(x: np.ndarray, y: np.ndarray) -> float:
+    return float(spearmanr(x, y).statistic) if np.ptp(x) > 0 and np.ptp(y) > 0 else float("nan")
+
+
 def pair_stats(r: Rescored) -> dict:
     b, z = np.asarray(r.back_to_back), np.asarray(r.reset)
     ib, iz = int(np.argmax(b)), int(np.argmax(z))
-    rho = spearmanr(b, z).statistic if np.ptp(b) > 0 and np.ptp(z) > 0 else float("nan")
-    return {"back_to_back_choice": ib, "reset_choice": iz, "same": ib == iz, "logged_matches": ib == r.logged_choice,
-            "loss": float(z[iz] - z[ib]), "reset_best": float(z[iz]), "rho": float(rho),
-            "first_back_to_back": ib < FIRST, "first_reset": iz < FIRST, "candidates": len(b)}
+    rho = rank_corr(b, z)
+    extra = {}
+    if r.reset_repeat is not None:
+        z2 = np.asarray(r.reset_repeat)
+        extra = {"repeat_same": iz == int(np.argmax(z2)), "rho_repeat": rank_corr(z, z2)}
+    return extra | {"back_to_back_choice": ib, "reset_choice": iz, "same": ib == iz,
+                    "logged_matches": ib == r.logged_choice, "loss": float(z[iz] - z[ib]),
+                    "reset_best": float(z[iz]), "rho": float(rho), "first_back_to_back": ib < FIRST,
+                    "first_reset": iz < FIRST, "candidates": len(b)}
 
 
 def summary(rows: list[Rescored]) -> list[dict]:
@@ -203,6 +219,9 @@ def summary(rows: list[Rescored]) -> list[dict]:
                     "median_rho": float(np.nanmedian([s["rho"] for s in stats])),
                     "first_back_to_back": sum(s["first_back_to_back"] for s in stats),
                     "first_reset": sum(s["first_reset"] for s in stats)})
+        if all("repeat_same" in s for s in stats):
+            out[-1] |= {"repeat_same_choice": sum(s["repeat_same"] for s in stats),
+                        "median_rho_repeat": float(np.nanmedian([s["rho_repeat"] for s in stats]))}
     return out
 
 
@@ -224,6 +243,12 @@ def write(rows: list[Rescored], out: Path, command: str) -> None:
         lines.append(f"| {s['domain']} | {s['method']} | {s['runs']} | {s['same_choice']} | "
                      f"{s['logged_choice_is_argmax']} | {s['mean_loss']:.4f} | {s['mean_reset_best']:.4f} | "
                      f"{s['median_rho']:+.2f} | {s['first_back_to_back']} | {s['first_reset']} |")
+    if table and all("repeat_same_choice" in s for s in table):
+        lines += ["", "Two resets (seed and seed + 1: another initial state and noise stream) against each other: how "
+                  "much of one reset's choice is chance.", "",
+                  "| domain | method | runs | same choice | median rank corr. |", "|---|---|---|---|---|"]
+        lines += [f"| {s['domain']} | {s['method']} | {s['runs']} | {s['repeat_same_choice']} | "
+                  f"{s['median_rho_repeat']:+.2f} |" for s in table]
     lines += ["", "## Per run", "", "| run | back to back: choice | reset: choice | loss | rank corr. |",
               "|---|---|---|---|---|"]
     for r in rows:
@@ -249,7 +274,7 @@ def main(a: Args) -> list[Rescored]:
         if portable(run) in done:
             rows.append(done[portable(run)])
             continue
-        rows.append(rescore(run, snapshot))
+        rows.append(rescore(run, snapshot, a.repeat))
         with partial.open("a") as f:
             f.write(json.dumps(asdict(rows[-1])) + "\n")
         s = pair_stats(rows[-1])
@@ -257,6 +282,7 @@ def main(a: Args) -> list[Rescored]:
               flush=True)
     opts = [] if a.runs == STUDY_DIRS else ["--runs", *a.runs]
     opts += [] if a.domains == ("walker", "quadruped") else ["--domains", *a.domains]
+    opts += ["--repeat"] if a.repeat else []
     write(rows, out, " ".join(["python -m tools.skill_sweep", *opts, "--out", a.out]))
     partial.unlink()
     return rows
