@@ -432,6 +432,7 @@ MARKERS = {
                 *[("verdicts", f"results/urlb_reduced/{d}comparisons.json")
                   for d in ("walker/", "walker/", "quadruped/", "quadruped/", "", "walker/", "walker/", "quadruped/",
                             "quadruped/", "")],
+                ("sweep", "results/skill_sweep/skill_sweep.json"),
                 ("noise", "results/mmd_noise/noise.json"), ("noise", "results/mmd_noise/maze/noise.json"),
                 ("noise", "results/mmd_noise/rows/noise.json"), ("shares", "results/urlb_pilot/mmd_share.json"),
                 ("choices", "results/urlb_pilot/mmd_share.json")],
@@ -449,6 +450,14 @@ def test_generated_tables_in_the_docs_are_their_files_rendered(page):
     assert [(k, f) for k, f, *_ in found] == MARKERS.get(page.name, []), page.name
     assert all(end > start + 2 for *_, start, end in found), f"{page.name}: an empty generated table"
     assert docs_tables.refresh(text) == text, f"{page.name}: a generated table differs; run python -m tools.docs_tables"
+
+
+def test_skill_sweep_counts_are_the_files():
+    """docs/urlb.md's count of runs whose choice survives a reset is skill_sweep.json's."""
+    runs = json.loads((ROOT / "results" / "skill_sweep" / "skill_sweep.json").read_text())["runs"]
+    same = sum(r["same"] for r in runs)
+    want = f"Of the {len(runs)} runs, the choice from a reset is the back-to-back choice in {same}"
+    assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
 
 
 def test_the_docs_command_rewrites_a_stale_cell(tmp_path, capsys):

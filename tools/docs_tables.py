@@ -11,7 +11,8 @@ KINDS:
   chooses the rows (by their `comparison` cell) and the columns (by their headers); every other cell is rewritten
   as the report's own table formats it;
 - `noise` (tools/mmd_noise.py's summary of a noise.json), `shares` and `choices` (tools/urlb_mmd.py's pilot runs
-  and the lambda rule's choices of an mmd_share.json): the whole table.
+  and the lambda rule's choices of an mmd_share.json), `sweep` and `sweep_repeat` (tools/skill_sweep.py's
+  per-method tables of a skill_sweep.json): the whole table.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from pathlib import Path
 import tyro
 
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
-MARKER = re.compile(r"^<!-- (verdicts|noise|shares|choices): (\S+) -->$")
+MARKER = re.compile(r"^<!-- (verdicts|noise|shares|choices|sweep|sweep_repeat): (\S+) -->$")
 
 
 @dataclass
@@ -83,14 +84,15 @@ def verdict_rows(table: list[str], data: dict[str, dict[str, str]], where: str) 
 
 
 def renderers() -> dict[str, Callable[[Path, list[str], str], list[str]]]:
-    from tools import mmd_noise, urlb_mmd
+    from tools import mmd_noise, skill_sweep, urlb_mmd
 
     def whole(render):
         return lambda path, table, where: render(json.loads(path.read_text()))
 
     return {"verdicts": lambda path, table, where: verdict_rows(table, report_cells(path), where),
             "noise": whole(lambda d: mmd_noise.summary_table(d["summary"])), "shares": whole(urlb_mmd.share_table),
-            "choices": whole(urlb_mmd.choice_table)}
+            "choices": whole(urlb_mmd.choice_table), "sweep": whole(lambda d: skill_sweep.summary_table(d["summary"])),
+            "sweep_repeat": whole(lambda d: skill_sweep.repeat_table(d["summary"]))}
 
 
 def tables(text: str) -> list[tuple[str, str, int, int]]:

@@ -225,6 +225,23 @@ def summary(rows: list[Rescored]) -> list[dict]:
     return out
 
 
+def summary_table(table: list[dict]) -> list[str]:
+    """The per-method table of skill_sweep.md (docs/urlb.md shows it under a `sweep` marker)."""
+    lines = ["| domain | method | runs | same choice | logged choice = argmax | mean loss | mean reset best | "
+             f"median rank corr. | first {FIRST}: back to back | first {FIRST}: reset |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    return lines + [f"| {s['domain']} | {s['method']} | {s['runs']} | {s['same_choice']} | "
+                    f"{s['logged_choice_is_argmax']} | {s['mean_loss']:.4f} | {s['mean_reset_best']:.4f} | "
+                    f"{s['median_rho']:+.2f} | {s['first_back_to_back']} | {s['first_reset']} |" for s in table]
+
+
+def repeat_table(table: list[dict]) -> list[str]:
+    """With --repeat: each method's two resets against each other (a `sweep_repeat` marker in docs/urlb.md)."""
+    return ["| domain | method | runs | same choice | median rank corr. |", "|---|---|---|---|---|",
+            *[f"| {s['domain']} | {s['method']} | {s['runs']} | {s['repeat_same_choice']} | "
+              f"{s['median_rho_repeat']:+.2f} |" for s in table]]
+
+
 def write(rows: list[Rescored], out: Path, command: str) -> None:
     table = summary(rows)
     (out / "skill_sweep.json").write_text(json.dumps(
@@ -236,19 +253,10 @@ def write(rows: list[Rescored], out: Path, command: str) -> None:
              "same candidates each scored from the same reset with the same noise, no training. 'loss': the "
              "reset-scored best minus the reset score of the back-to-back choice (mean reward per step; 0 when "
              f"they agree); 'first {FIRST}': choices among the first {FIRST} candidates.", "",
-             "| domain | method | runs | same choice | logged choice = argmax | mean loss | mean reset best | "
-             f"median rank corr. | first {FIRST}: back to back | first {FIRST}: reset |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for s in table:
-        lines.append(f"| {s['domain']} | {s['method']} | {s['runs']} | {s['same_choice']} | "
-                     f"{s['logged_choice_is_argmax']} | {s['mean_loss']:.4f} | {s['mean_reset_best']:.4f} | "
-                     f"{s['median_rho']:+.2f} | {s['first_back_to_back']} | {s['first_reset']} |")
-    if table and all("repeat_same_choice" in s for s in table):
+             *summary_table(table)]
+    if table and all("repeat_same_choice" in t for t in table):
         lines += ["", "Two resets (seed and seed + 1: another initial state and noise stream) against each other: how "
-                  "much of one reset's choice is chance.", "",
-                  "| domain | method | runs | same choice | median rank corr. |", "|---|---|---|---|---|"]
-        lines += [f"| {s['domain']} | {s['method']} | {s['runs']} | {s['repeat_same_choice']} | "
-                  f"{s['median_rho_repeat']:+.2f} |" for s in table]
+                  "much of one reset's choice is chance.", "", *repeat_table(table)]
     lines += ["", "## Per run", "", "| run | back to back: choice | reset: choice | loss | rank corr. |",
               "|---|---|---|---|---|"]
     for r in rows:
