@@ -15,10 +15,12 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
+import tyro
 from torch import nn
 
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
@@ -462,16 +464,29 @@ def benchmarks_page() -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":
-    if sys.argv[1:] == ["--docs"]:
+@dataclass
+class Args:
+    sections: tyro.conf.Positional[tuple[str, ...]] = ()
+    """the sections to run, in order (none: every one)"""
+    docs: bool = False
+    """rebuild docs/benchmarks.md from the committed tables only; run nothing"""
+
+
+def main(a: Args) -> None:
+    if a.docs:
+        if a.sections:
+            sys.exit("error: --docs rebuilds the page only; name no section with it")
         DOCS_PAGE.write_text(benchmarks_page())
-        sys.exit(0)
-    names = sys.argv[1:] or list(SECTIONS)
-    unknown = [n for n in names if n not in SECTIONS]
+        return
+    unknown = [n for n in a.sections if n not in SECTIONS]
     if unknown:
-        sys.exit(f"unknown bench section(s) {unknown}; allowed: {', '.join(SECTIONS)}")
+        sys.exit(f"error: unknown bench section(s) {unknown}; allowed: {', '.join(SECTIONS)}")
     torch.set_num_threads(min(2, torch.get_num_threads()))
-    for name in names:
+    for name in a.sections or list(SECTIONS):
         print(f"## bench: {name}")
         SECTIONS[name]()
         DOCS_PAGE.write_text(benchmarks_page())
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args, prog="python -m tools.bench", config=(tyro.conf.FlagCreatePairsOff,)))

@@ -146,6 +146,6 @@ def main(a: Args, root: Path = ROOT) -> int:
 
 if __name__ == "__main__":
     try:
-        sys.exit(main(tyro.cli(Args)))
+        sys.exit(main(tyro.cli(Args, prog="python -m tools.docs_tables")))
     except (FileNotFoundError, KeyError, ValueError, json.JSONDecodeError) as e:
         sys.exit(f"error: {e}")

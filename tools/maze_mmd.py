@@ -69,10 +69,12 @@ OUT_NAMES = ("mmd_vs_mi.json", "mmd_vs_mi.md", "figure_mmd_vs_mi.png")
 
 @dataclass
 class Args:
-    runs: Path = RUNS
-    """folder of the runs: <runs>/<maze>/<method>/seed<k>/trajectories.npz"""
-    out: Path = RUNS
-    """where mmd_vs_mi.json, mmd_vs_mi.md and figure_mmd_vs_mi.png go"""
+    runs: Path = RUNS.relative_to(ROOT)
+    """folder of the runs: <runs>/<maze>/<method>/seed<k>/trajectories.npz (a relative path is under the
+    repository root)"""
+    out: Path = RUNS.relative_to(ROOT)
+    """where mmd_vs_mi.json, mmd_vs_mi.md and figure_mmd_vs_mi.png go (a relative path is under the repository
+    root)"""
 
 
 @contextmanager
@@ -430,6 +432,7 @@ def write(rows: list[dict], result: dict, src: Path, out: Path) -> None:
 
 
 def main(args: Args) -> dict:
+    args.runs, args.out = ROOT / args.runs, ROOT / args.out  # an absolute path stays as it is
     rows = run_rows(args.runs)
     result = analyse(rows)
     write(rows, result, args.runs, args.out)
@@ -440,4 +443,4 @@ def main(args: Args) -> dict:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    main(tyro.cli(Args, prog="python -m tools.maze_mmd"))

@@ -392,6 +392,6 @@ def main(a: Args) -> list[dict]:
 
 if __name__ == "__main__":
     try:
-        main(tyro.cli(Args))
+        main(tyro.cli(Args, prog="python -m tools.mmd_noise"))
     except (ValueError, FileNotFoundError) as e:
         sys.exit(f"error: {e}")

@@ -297,4 +297,4 @@ def main(a: Args) -> list[Rescored]:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    main(tyro.cli(Args, prog="python -m tools.skill_sweep"))

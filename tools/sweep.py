@@ -317,7 +317,7 @@ def main(a: Args) -> dict[str, str]:
 
 
 if __name__ == "__main__":
-    cli = tyro.cli(Args)
+    cli = tyro.cli(Args, prog="python -m tools.sweep")
     try:
         result = main(cli)
     except (ValueError, FileNotFoundError) as e:

@@ -451,6 +451,6 @@ def main(a: Args) -> None:
 
 if __name__ == "__main__":
     try:
-        main(tyro.cli(Args))
+        main(tyro.cli(Args, prog="python -m tools.urlb_mmd"))
     except (FileExistsError, FileNotFoundError) as e:
         sys.exit(f"error: {e}")

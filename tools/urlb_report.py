@@ -1070,7 +1070,7 @@ def main(a: Args) -> dict:
 
 
 if __name__ == "__main__":
-    cli = tyro.cli(Args)
+    cli = tyro.cli(Args, prog="python -m tools.urlb_report")
     try:
         main(cli)
     except (ValueError, FileNotFoundError) as e:

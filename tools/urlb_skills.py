@@ -169,7 +169,7 @@ def main(a: Args) -> dict:
 
 
 if __name__ == "__main__":
-    cli = tyro.cli(Args)
+    cli = tyro.cli(Args, prog="python -m tools.urlb_skills")
     try:
         main(cli)
     except (ValueError, OSError) as e:
