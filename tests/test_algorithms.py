@@ -135,7 +135,7 @@ def test_bad_snapshots_fail_fast_before_any_environment(script, walker_snapshots
     ({"batch_size": 0}, ValueError, "--batch-size=0"),
     ({"batch_size": 4}, ValueError, r"--batch-size must be >= 8 for the (kNN|contrastive) "),
 ])
-def test_bad_flags(script, tmp_path, kw, err, match):
+def test_a_bad_flag_raises_an_error_that_names_it(script, tmp_path, kw, err, match):
     with pytest.raises(err, match=match):
         run(script, tmp_path, **kw)
 

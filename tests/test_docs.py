@@ -433,6 +433,7 @@ MARKERS = {
                   for d in ("walker/", "walker/", "quadruped/", "quadruped/", "", "walker/", "walker/", "quadruped/",
                             "quadruped/", "")],
                 ("sweep", "results/skill_sweep/skill_sweep.json"),
+                ("sweep_repeat", "results/skill_sweep/repeat/skill_sweep.json"),
                 ("noise", "results/mmd_noise/noise.json"), ("noise", "results/mmd_noise/maze/noise.json"),
                 ("noise", "results/mmd_noise/rows/noise.json"), ("shares", "results/urlb_pilot/mmd_share.json"),
                 ("choices", "results/urlb_pilot/mmd_share.json")],
@@ -457,7 +458,13 @@ def test_skill_sweep_counts_are_the_files():
     runs = json.loads((ROOT / "results" / "skill_sweep" / "skill_sweep.json").read_text())["runs"]
     same = sum(r["same"] for r in runs)
     want = f"Of the {len(runs)} runs, the choice from a reset is the back-to-back choice in {same}"
-    assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    assert want in page
+    again = json.loads((ROOT / "results" / "skill_sweep" / "repeat" / "skill_sweep.json").read_text())["runs"]
+    assert all("repeat_same" in r for r in again)
+    assert (f"Quadruped's {len(again)} runs scored from a second reset as well" in page
+            and f"choose the same candidate from both resets in {sum(r['repeat_same'] for r in again)} of "
+                f"{len(again)}" in page)
 
 
 def test_the_docs_command_rewrites_a_stale_cell(tmp_path, capsys):

@@ -161,7 +161,7 @@ def test_snapshot_of_other_dimensions_is_refused(script, walker_snapshots, tmp_p
     ({"from_scratch": True, "snapshot_path": "x.pt", **FT}, "without --snapshot-path"),
     ({"mode": "finetune", "env_id": "walker_run"}, "--snapshot-path PATH .* or --from-scratch"),
 ])
-def test_control_flag_errors(kw, match, tmp_path):
+def test_the_control_refuses_flags_that_contradict_from_scratch(kw, match, tmp_path):
     with pytest.raises(ValueError, match=match):
         run("cic_ddpg", tmp_path, **kw)
 

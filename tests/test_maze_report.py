@@ -221,7 +221,7 @@ def test_median_seed_is_the_middle_coverage():
 
 
 @pytest.mark.slow
-def test_report_end_to_end(tmp_path):
+def test_report_writes_tables_figures_and_summary_from_trajectories(tmp_path):
     src, out = tmp_path / "src", tmp_path / "out"
     for s in (0, 1):
         write_run(src, "square_a", "husd", s, clustered(seed=s))
@@ -282,7 +282,8 @@ def test_report_end_to_end(tmp_path):
 
 @pytest.mark.slow
 def test_runs_from_before_the_core_fix_are_refused_or_marked(tmp_path, monkeypatch):
-    drawn = []  # the figures are test_report_end_to_end's; here only that each would be drawn
+    drawn = []  # the figures are drawn by test_report_writes_tables_figures_and_summary_from_trajectories; here:
+    # only that each would be drawn
     monkeypatch.setattr(maze_figures, "figure", lambda panels, ncols, path, caption: drawn.append(path.name))
     src = tmp_path / "src"
     before = subprocess.run(["git", "rev-parse", maze_study.CORE_FIX + "~1"], cwd=maze_study.ROOT,
@@ -329,7 +330,7 @@ def test_replace_atomically_keeps_the_old_file_when_a_write_fails(tmp_path):
     assert path.read_text() == "new, whole" and sorted(tmp_path.iterdir()) == [path]
 
 
-def test_report_errors(tmp_path, capsys):
+def test_report_refuses_missing_runs_and_bad_flags_in_one_line(tmp_path, capsys):
     with pytest.raises(FileNotFoundError, match="no finished runs"):
         maze_report.report(tmp_path, tmp_path / "out")
     with pytest.raises(SystemExit, match="no finished runs"):  # the command line says it without a traceback
@@ -351,7 +352,7 @@ def test_report_errors(tmp_path, capsys):
         maze_report.report(tmp_path / "b", tmp_path / "out")
 
 
-def test_study_grid():
+def test_study_grid_is_24_runs_per_seed_with_their_flags_and_batch():
     runs = maze_study.study_runs([0, 1, 2])
     # 5 methods x 2 mazes, 6 lambdas (the default, 15, is the husd run), 3 with 30 skills, 5 at the other batch
     assert len(runs) == 3 * (10 + 6 + 3 + 5)

@@ -313,7 +313,7 @@ def test_urlb_display_same_lambda():
     assert urlb_names.display("husd_ddpg", {}) == "HUSD"  # only the settings given name a setting by its lambda
 
 
-def test_urlb_paper_order():
+def test_per_task_order_beside_table4_uses_the_same_expert_scores():
     """Per task, the order here and in Table 4 over the methods both have, normalised by the same expert score."""
     finals = {"husd_ddpg": np.array([[0.90, 0.50], [0.92, 0.52]]), "cic_ddpg": np.array([[0.95, 0.60], [0.97, 0.62]]),
               "ddpg": np.array([[0.5, 0.2], [0.5, 0.2]])}  # the control has no row in Table 4

@@ -122,7 +122,7 @@ MAZES = ("square_a", "square_tree")
 WALKER, QUADRUPED = "results/urlb_reduced/walker/comparisons.json", "results/urlb_reduced/quadruped/comparisons.json"
 ALL = "results/urlb_reduced/comparisons.json"
 MAZE, MMD_MI = "results/maze/summary.json", "results/maze/mmd_vs_mi.json"
-SWEEP = "results/skill_sweep/skill_sweep.json"
+SWEEP, SWEEP_REPEAT = "results/skill_sweep/skill_sweep.json", "results/skill_sweep/repeat/skill_sweep.json"
 SMALL_LAMBDAS, LARGE_LAMBDAS = ("10", "15", "100", "1000"), ("10000", "100000")
 FULL = "12 tasks (walker, quadruped, jaco), 12 seeds, 2M pretraining frames, width 1024"
 
@@ -372,18 +372,18 @@ def scale_text(r: Row) -> str:
 
 
 def sweep_note(root: Path) -> list[str]:
-    """The ledger's note on the finetuning sweep, from tools/skill_sweep.py's committed file (none without it)."""
-    path = root / SWEEP
-    if not path.is_file():
+    """The ledger's note on the finetuning sweep, from tools/skill_sweep.py's committed files (none without them)."""
+    path, again = root / SWEEP, root / SWEEP_REPEAT
+    if not path.is_file() or not again.is_file():
         return []
-    runs = json.loads(path.read_text())["runs"]
-    same = sum(r["same"] for r in runs)
+    runs, twice = json.loads(path.read_text())["runs"], json.loads(again.read_text())["runs"]
     return ["", f"**The finetuning sweep.** Every URLB row finetunes the skill that the paper's back-to-back sweep "
             f"chose. Scored again from a reset before every candidate (`{SWEEP}`, "
             "[urlb.md](urlb.md#finetunings-skill-sweep-back-to-back-and-from-a-reset)), that choice is kept in "
-            f"{same} of the {len(runs)} committed walker and quadruped runs that logged their sweep: which skill a "
-            "run finetunes depends on whether the sweep resets between candidates, which the paper's \"grid sweep "
-            "every 50 steps\" leaves open."]
+            f"{sum(r['same'] for r in runs)} of the {len(runs)} committed walker and quadruped runs that logged "
+            f"their sweep, and two resets from different initial states agree in {sum(r['repeat_same'] for r in twice)}"
+            f" of {len(twice)} quadruped runs (`{SWEEP_REPEAT}`): at this scale the finetuned skill is close to a "
+            "draw among the candidates, whichever protocol scores them."]
 
 
 def page(rows: list[Row], root: Path = ROOT) -> str:
