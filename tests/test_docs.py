@@ -425,7 +425,8 @@ def test_urlb_reduced_paper_order_table_is_the_reports():
 
 # every generated table of the pages: (kind, file) in page order; deleting a marker, or its table, fails here
 MARKERS = {
-    "README.md": [("verdicts", "results/urlb_reduced/quadruped/comparisons.json")],
+    "README.md": [("maze_means", "results/maze/summary.json"),
+                  ("verdicts", "results/urlb_reduced/quadruped/comparisons.json")],
     "maze_study.md": [("verdicts", "results/maze/summary.json")] * 5,
     "urlb.md": [("verdicts", "results/urlb_scratch/clamp/comparisons.json"),
                 ("verdicts", "results/urlb_scratch/walk_sets/comparisons.json"),
@@ -478,7 +479,9 @@ def test_the_docs_command_rewrites_a_stale_cell(tmp_path, capsys):
     readme, urlb = tmp_path / "README.md", tmp_path / "docs" / "urlb.md"
     good = {p: p.read_text() for p in (readme, urlb)}
     row = next(line for line in good[readme].splitlines() if line.startswith("| HUSD (λ=1000) vs CIC |"))
-    readme.write_text(good[readme].replace(row, row.rsplit("|", 2)[0] + "| ahead |"))
+    mean = next(line for line in good[readme].splitlines() if line.startswith("| HUSD | "))
+    readme.write_text(good[readme].replace(row, row.rsplit("|", 2)[0] + "| ahead |")
+                      .replace(mean, mean.replace(" ± ", "1 ± ", 1)))  # a maze mean edited by hand
     start, end = docs_tables.tables(good[urlb])[-5][2:]  # the first noise table
     lines = good[urlb].splitlines()
     lines[start + 2] = lines[start + 2].replace("0.", "9.", 1)

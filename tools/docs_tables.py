@@ -10,6 +10,9 @@ KINDS:
 - `verdicts` (a comparisons.json of tools/urlb_report.py or a summary.json of tools/maze_report.py): the page
   chooses the rows (by their `comparison` cell) and the columns (by their headers); every other cell is rewritten
   as the report's own table formats it;
+- `maze_means` (a summary.json of tools/maze_report.py): a table of methods (rows, by name: HUSD, CIC, MOSS, BeCL,
+  APT..., uniform random actions) and, per maze of the study in turn, its headline metrics (coverage, final-state
+  accuracy, I(final; z)); every cell is the report's mean ± standard error over seeds;
 - `noise` (tools/mmd_noise.py's summary of a noise.json), `shares` and `choices` (tools/urlb_mmd.py's pilot runs
   and the lambda rule's choices of an mmd_share.json), `sweep` and `sweep_repeat` (tools/skill_sweep.py's
   per-method tables of a skill_sweep.json): the whole table.
@@ -27,7 +30,7 @@ from pathlib import Path
 import tyro
 
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
-MARKER = re.compile(r"^<!-- (verdicts|noise|shares|choices|sweep|sweep_repeat): (\S+) -->$")
+MARKER = re.compile(r"^<!-- (verdicts|maze_means|noise|shares|choices|sweep|sweep_repeat): (\S+) -->$")
 
 
 @dataclass
@@ -83,6 +86,28 @@ def verdict_rows(table: list[str], data: dict[str, dict[str, str]], where: str) 
     return out
 
 
+def maze_means_rows(table: list[str], agg: dict, where: str) -> list[str]:
+    """A maze headline table with its rows and headers kept and its cells the report's means ± standard errors."""
+    from tools import maze_report
+
+    keys = [(maze, key) for maze in maze_report.MAZES for key, _ in maze_report.HEADLINE]
+    head = cells(table[0])
+    if len(head) != 1 + len(keys):
+        raise ValueError(f"{where}: a maze_means table has a method column and {len(keys)} metric columns "
+                         f"({', '.join(f'{m} {k}' for m, k in keys)}); it has {len(head)} columns")
+    by_name = {"uniform random actions": "random"}
+    for m, name in maze_report.NAMES.items():
+        by_name[name] = m
+    out = table[:2]
+    for line in table[2:]:
+        name = cells(line)[0]
+        method = next((m for n, m in by_name.items() if name == n or name.startswith(n + " (")), None)
+        if method is None or any(f"{maze}/{method}" not in agg for maze in maze_report.MAZES):
+            raise KeyError(f"{where}: {name!r} is no method of the report")
+        out.append(row_line([name, *(maze_report.fmt(agg[f"{maze}/{method}"][key]) for maze, key in keys)]))
+    return out
+
+
 def renderers() -> dict[str, Callable[[Path, list[str], str], list[str]]]:
     from tools import mmd_noise, skill_sweep, urlb_mmd
 
@@ -90,6 +115,8 @@ def renderers() -> dict[str, Callable[[Path, list[str], str], list[str]]]:
         return lambda path, table, where: render(json.loads(path.read_text()))
 
     return {"verdicts": lambda path, table, where: verdict_rows(table, report_cells(path), where),
+            "maze_means": lambda path, table, where: maze_means_rows(
+                table, json.loads(path.read_text())["aggregate"], where),
             "noise": whole(lambda d: mmd_noise.summary_table(d["summary"])), "shares": whole(urlb_mmd.share_table),
             "choices": whole(urlb_mmd.choice_table), "sweep": whole(lambda d: skill_sweep.summary_table(d["summary"])),
             "sweep_repeat": whole(lambda d: skill_sweep.repeat_table(d["summary"]))}
