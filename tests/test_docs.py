@@ -454,6 +454,20 @@ def test_generated_tables_in_the_docs_are_their_files_rendered(page):
     assert docs_tables.refresh(text) == text, f"{page.name}: a generated table differs; run python -m tools.docs_tables"
 
 
+def test_jaco_cost_is_the_runs_files():
+    """docs/urlb.md's jaco minutes and the plan's total for the control and CIC come from the committed runs.json."""
+    import statistics
+    runs = [r for r in json.loads((ROOT / "results" / "urlb_reduced" / "runs.json").read_text())["runs"]
+            if r["domain"] == "jaco"]
+    ctrl = [r["minutes"] for r in runs if r["exp_name"] == "ddpg"]
+    pre = [r["minutes"] for r in runs if r["stage"] == "pretrain" and r["exp_name"] == "cic_ddpg"]
+    plan = 24 * statistics.median(ctrl) + 3 * statistics.median(pre)
+    page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    assert (f"took {round(min(ctrl))}-{round(max(ctrl))} minutes a run and CIC's seed-0 pretraining "
+            f"{round(pre[0])} minutes" in page)
+    assert f"pretrainings) take about {plan / 60:.0f} hours of one core" in page
+
+
 def test_skill_sweep_counts_are_the_files():
     """docs/urlb.md's count of runs whose choice survives a reset is skill_sweep.json's."""
     runs = json.loads((ROOT / "results" / "skill_sweep" / "skill_sweep.json").read_text())["runs"]
