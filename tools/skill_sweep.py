@@ -37,6 +37,7 @@ import torch
 import tyro
 from scipy.stats import spearmanr
 
+from tools.maze_study import project_path as portable  # a path as committed files store it
 from tools.urlb_skills import load_agent
 
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
@@ -79,7 +80,9 @@ class Rescored:
     """with --repeat: the same from a reset with seed + 1"""
 
 
-# --- the two sweeps -------------------------------------------------------------------------------------------------
+# ---------------------------------------------------------------------------------------------
+# The two sweeps
+# ---------------------------------------------------------------------------------------------
 def finetune_args(args, task: str):
     """The finetuning run's settings for `task` from the snapshot's (pretraining) settings."""
     a = copy.copy(args)
@@ -124,7 +127,9 @@ def from_reset(mod, args, agent, candidates: np.ndarray, seed: int) -> np.ndarra
     return scores
 
 
-# --- the committed runs ---------------------------------------------------------------------------------------------
+# ---------------------------------------------------------------------------------------------
+# The committed runs
+# ---------------------------------------------------------------------------------------------
 def logged_sweep(scalars: Path) -> tuple[list[float], int] | None:
     """(the candidates' logged scores in index order, the logged choice), or None without a sweep log."""
     scores: dict[int, float] = {}
@@ -181,12 +186,9 @@ def rescore(run: Path, snapshot: Path, repeat: bool = False) -> Rescored:
                     reset_repeat=None if again is None else [round(float(v), 6) for v in again])
 
 
-def portable(path: Path) -> str:
-    full = path.resolve()
-    return str(full.relative_to(ROOT)) if full.is_relative_to(ROOT) else str(path)
-
-
-# --- the summary ----------------------------------------------------------------------------------------------------
+# ---------------------------------------------------------------------------------------------
+# The summary
+# ---------------------------------------------------------------------------------------------
 def rank_corr(x: np.ndarray, y: np.ndarray) -> float:
     return float(spearmanr(x, y).statistic) if np.ptp(x) > 0 and np.ptp(y) > 0 else float("nan")
 
