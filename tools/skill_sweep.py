@@ -299,4 +299,7 @@ def main(a: Args) -> list[Rescored]:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args, prog="python -m tools.skill_sweep"))
+    try:
+        main(tyro.cli(Args, prog="python -m tools.skill_sweep"))
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(f"error: {e}") from None
