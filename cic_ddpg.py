@@ -704,6 +704,8 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
                              "--snapshot-path")
         if args.skill_dim not in (None, 0):
             raise ValueError(f"--from-scratch has no skills; drop --skill-dim={args.skill_dim}")
+        if args.skill_type not in (Args.skill_type, "none"):  # the field's default: auto (or the script's fixed one)
+            raise ValueError(f"--from-scratch has no skills; drop --skill-type={args.skill_type}")
         if args.exp_name == Path(__file__).stem:
             args.exp_name = "ddpg"
         args.skill_dim, args.skill_type = 0, "none"

@@ -167,8 +167,8 @@ class Args:
 
     # HUSD's disentanglement reward
     mmd_lambda: Annotated[float | None, by_setting("mmd_lambda")] = None
-    """weight lambda of the MMD reward (URLB_LAMBDA: the pilots' choice per domain and --mmd-estimator, walker's for
-    a domain without a pilot; the paper's values lie in [1e2, 1e4]; why: docs/urlb.md, "HUSD's lambda on URLB")"""
+    """weight lambda of the MMD reward (URLB_LAMBDA: the pilots' choice per domain and --mmd-estimator, required
+    where there is none; the paper's values lie in [1e2, 1e4]; why: docs/urlb.md, "HUSD's lambda on URLB")"""
     intrinsic_reward_scale: float = 1.0
     """multiplies the whole pretraining reward r_entropy + lambda * r_mmd: the same objective, on another scale
     for the critic (1 = the paper's; the maze study's rescaled lambda runs use 15 / lambda)"""
@@ -757,6 +757,8 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
                              "--snapshot-path")
         if args.skill_dim not in (None, 0):
             raise ValueError(f"--from-scratch has no skills; drop --skill-dim={args.skill_dim}")
+        if args.skill_type not in (Args.skill_type, "none"):  # the field's default: auto (or the script's fixed one)
+            raise ValueError(f"--from-scratch has no skills; drop --skill-type={args.skill_type}")
         if args.exp_name == Path(__file__).stem:
             args.exp_name = "ddpg"
         args.skill_dim, args.skill_type = 0, "none"
@@ -849,12 +851,13 @@ def replay_capacity(args: Args) -> int:
 URLB_LAMBDA: dict[tuple[str, str], float] = {
     ("walker", "incomplete"): 1000.0,
     ("quadruped", "incomplete"): 100.0,
+    ("jaco", "incomplete"): 100.0,
     ("walker", "hsic"): 1000.0,
     ("quadruped", "hsic"): 1000.0,
 }
 """HUSD's URLB lambda per (domain, --mmd-estimator): the rule's choice from each domain's pilot
-(results/urlb_pilot/mmd_share.json, "choices"; tests/test_urlb_mmd.py ties the two). A domain without a pilot
-takes walker's."""
+(results/urlb_pilot/mmd_share.json, "choices"; tests/test_urlb_mmd.py ties the two). A domain and estimator
+without a pilot has no default: --mmd-lambda is then required."""
 
 
 def resolve_algorithm(args: Args) -> None:
@@ -883,9 +886,10 @@ def resolve_algorithm(args: Args) -> None:
         args.mmd_lambda = DEFAULTS["mmd_lambda"]["maze"]
     elif args.mmd_lambda is None:  # URLB's, from the pilots (URLB_LAMBDA); env_id is canonical: domain_task
         domain, est = args.env_id.split("_", 1)[0], args.mmd_estimator
-        args.mmd_lambda = URLB_LAMBDA.get((domain, est), URLB_LAMBDA.get(("walker", est)))
-        if args.mmd_lambda is None:
-            raise ValueError(f"--mmd-estimator {est} has no piloted lambda on URLB (URLB_LAMBDA); pass --mmd-lambda")
+        if (domain, est) not in URLB_LAMBDA:
+            raise ValueError(f"--mmd-estimator {est} has no piloted lambda on {domain} (piloted: "
+                             f"{', '.join(sorted(d for d, e in URLB_LAMBDA if e == est))}); pass --mmd-lambda")
+        args.mmd_lambda = URLB_LAMBDA[(domain, est)]
     if args.mmd_lambda < 0 or not math.isfinite(args.mmd_lambda):
         raise ValueError(f"--mmd-lambda must be finite and >= 0, got {args.mmd_lambda}")
     if not (args.intrinsic_reward_scale > 0 and math.isfinite(args.intrinsic_reward_scale)):

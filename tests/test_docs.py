@@ -99,10 +99,18 @@ def test_each_script_points_to_its_page(script):
 
 VERDICT_MARK = re.compile(r"^<!-- verdicts: (\S+) -->$")
 VERDICT_WORDS = re.compile(r"\b(ahead|behind|cannot tell)\b", re.I)
+COMPARATIVE_WORDS = re.compile(
+    r"\b(outperform(s|ed|ing)?|surpass(es|ed|ing)?|beat(s|en|ing)?|better than|worse than|superior|inferior"
+    r"|exceed(s|ed|ing)?|trail(s|ed|ing)?|lead(s|ing)?\b(?! to\b)|wins?|won(?!['’])|winners?|lose|loses|losing|losers?"
+    r"|dominat(e|es|ed|ing)|outscor(e|es|ed|ing)|outdo(es|ne)?|f[ae]lls? short)\b", re.I)
+"""words a reader takes as a verdict between methods ("leads to" is no verdict); in a claim section only inside a
+quotation, the paper's words"""
+QUOTED = re.compile(r'"[^"]*"|“[^”]*”')
 # the sections whose comparative claims must come from a report: (page, heading)
 CLAIM_SECTIONS = [("README.md", "### The maze (the paper's Sec. 4.1)"), ("README.md", "### URLB"),
                   ("docs/urlb.md", "## The from-scratch control"), ("docs/urlb.md", "## URLB at reduced scale"),
-                  ("docs/maze_study.md", "## Results and the paper's claims")]
+                  ("docs/maze_study.md", "## Results and the paper's claims"),
+                  ("README.md", "# HUSD: Hilbert Unsupervised Skill Discovery")]  # all of it, its ledger blanked
 
 
 def cells(row: str) -> list[str]:
@@ -161,20 +169,75 @@ def test_every_verdict_in_the_docs_is_the_reports(page):
             assert {k: want[name][k] for k in row} == row, f"{page.name}: {name} differs from {target}"
 
 
+def unquoted(text: str) -> str:
+    """`text` with each quotation ("...", or curly “...”) blanked; an unpaired mark fails, so that it cannot make
+    the rest of a section a quotation."""
+    assert text.count('"') % 2 == 0 and text.count("“") == text.count("”"), f"an unpaired quotation mark: {text[:80]}"
+    return QUOTED.sub(" ", text)
+
+
+def comparative_words(text: str) -> list[str]:
+    """The comparative verdict words of `text` outside its quotations."""
+    return [m.group(0) for m in COMPARATIVE_WORDS.finditer(unquoted(text))]
+
+
+def test_comparative_words_outside_quotations_only():
+    assert comparative_words('The paper: "HUSD consistently surpasses CIC" and “BeCL trails”.') == []
+    assert comparative_words('HUSD outperforms CIC, "as the paper says".') == ["outperforms"]
+    assert comparative_words('"the MMD reward dominate" and the noise Dominates it') == ["Dominates"]
+    assert comparative_words("a larger lambda leads to clusters; HUSD leads; it beat CIC") == ["leads", "beat"]
+    assert comparative_words("it is better than CIC and won't lose") == ["better than", "lose"]
+    with pytest.raises(AssertionError, match="unpaired"):
+        comparative_words('HUSD wins, "as CIC does')
+
+
+MIN_RUNS_RULE = (f'the rule gives a side with fewer than {["no", "one", "two", "three"][verdicts.MIN_RUNS]} runs '
+                 'per task "cannot tell" whatever its intervals')
+"""docs/urlb.md's statement of verdicts.MIN_RUNS, which names the verdict as the rule does"""
+
+
+def claim_section(name: str, heading: str) -> str:
+    """The section of page `name` under `heading`, up to the next heading of its level or above (a `#` line in a
+    code block is no heading), on one line, with its generated tables (the verdict tables among them) and README's
+    ledger blanked."""
+    from tools import docs_tables, ledger
+
+    text = (ROOT / name).read_text()
+    lines = text.splitlines()
+    for _, _, (a, b) in verdict_tables(text):
+        lines[a:b] = [""] * (b - a)
+    for _, _, a, b, _ in docs_tables.tables(text):
+        lines[a:b] = [""] * (b - a)
+    if ledger.LEDGER_START in lines:
+        a, b = lines.index(ledger.LEDGER_START), lines.index(ledger.LEDGER_END)
+        lines[a:b + 1] = [""] * (b + 1 - a)
+    start = lines.index(heading)
+    level = heading.split()[0]
+    fenced, end = False, len(lines)
+    for i in range(start + 1, len(lines)):
+        fenced ^= lines[i].startswith("```")
+        if not fenced and re.match(rf"#{{1,{len(level)}}} ", lines[i]):
+            end = i
+            break
+    return " ".join(" ".join(lines[start:end]).split())
+
+
+def test_claim_section_reaches_past_code_blocks():
+    section = claim_section("docs/urlb.md", "## URLB at reduced scale")
+    assert section.startswith("## URLB at reduced scale") and "# results/urlb_reduced/ keeps" in section
+    assert "## Finetuning's skill sweep" not in section and "The control's final quadruped_stand returns" in section
+
+
 def test_claim_sections_state_verdicts_only_in_verdict_tables():
     """In the results sections, 'ahead', 'behind' and 'cannot tell' appear only in verdict tables and in the
-    rule, which docs/urlb.md states word for word as verdicts.RULE."""
-    assert verdicts.RULE in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    rule, which docs/urlb.md states word for word as verdicts.RULE (and its MIN_RUNS as MIN_RUNS_RULE); comparative
+    verdict words (COMPARATIVE_WORDS: outperforms, beats, leads, ...) appear only inside quotations."""
+    urlb = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    assert verdicts.RULE in urlb and MIN_RUNS_RULE in urlb
     for name, heading in CLAIM_SECTIONS:
-        text = (ROOT / name).read_text()
-        lines = text.splitlines()
-        for _, _, (a, b) in verdict_tables(text):
-            lines[a:b] = [""] * (b - a)
-        start = lines.index(heading)
-        level = heading.split()[0]
-        end = next((i for i in range(start + 1, len(lines)) if re.match(rf"#{{1,{len(level)}}} ", lines[i])),
-                   len(lines))
-        section = " ".join(" ".join(lines[start:end]).split()).replace(verdicts.RULE, "")
+        section = claim_section(name, heading)
+        assert not comparative_words(section), f"{name}, {heading}: {comparative_words(section)}"
+        section = section.replace(verdicts.RULE, "").replace(MIN_RUNS_RULE, "")
         assert not VERDICT_WORDS.findall(section), f"{name}, {heading}: {VERDICT_WORDS.findall(section)}"
 
 
@@ -266,13 +329,14 @@ def table_rows(lines: list[str], head: str) -> list[list[str]]:
     return [cells(lines[start]), *(cells(r) for r in lines[start + 2:end])]
 
 
-@pytest.mark.parametrize("domain", ["walker", "quadruped"])
+@pytest.mark.parametrize("domain", ["walker", "quadruped", "jaco"])
 def test_urlb_reduced_score_table_is_the_reports(domain):
     """docs/urlb.md's table of final normalised returns on a domain: one row per method of the committed report of
     that domain, each cell the report's (curves.md's last row, aggregates.json's IQM and OG), and the seed count
     report.md gives."""
     folder = ROOT / "results" / "urlb_reduced" / domain
-    head, *body = table_rows((ROOT / "docs" / "urlb.md").read_text().splitlines(), f"| method | seeds | {domain}_stand")
+    first = next(t for t in urlb_env.TASKS if t.startswith(f"{domain}_"))
+    head, *body = table_rows((ROOT / "docs" / "urlb.md").read_text().splitlines(), f"| method | seeds | {first} |")
     rows = [dict(zip(head, r, strict=True)) for r in body]
     paper = [r for r in rows if " in the paper" in r["method"]]
     rows = [r for r in rows if r not in paper]
@@ -427,12 +491,16 @@ def test_urlb_reduced_paper_order_table_is_the_reports():
 MARKERS = {
     "README.md": [("maze_means", "results/maze/summary.json"),
                   ("verdicts", "results/urlb_reduced/quadruped/comparisons.json")],
-    "maze_study.md": [("verdicts", "results/maze/summary.json")] * 5,
+    "maze_study.md": [("maze_cells", "results/maze/summary.json"), ("verdicts", "results/maze/summary.json"),
+                      ("maze_cells", "results/maze/summary.json"), ("verdicts", "results/maze/summary.json"),
+                      ("verdicts", "results/maze/summary.json"), ("maze_cells", "results/maze/summary.json"),
+                      ("verdicts", "results/maze/summary.json"), ("maze_cells", "results/maze/summary.json"),
+                      ("verdicts", "results/maze/summary.json"), ("mmd_vs_mi", "results/maze/mmd_vs_mi.json")],
     "urlb.md": [("verdicts", "results/urlb_scratch/clamp/comparisons.json"),
                 ("verdicts", "results/urlb_scratch/walk_sets/comparisons.json"),
                 *[("verdicts", f"results/urlb_reduced/{d}comparisons.json")
                   for d in ("walker/", "walker/", "quadruped/", "quadruped/", "", "walker/", "walker/", "quadruped/",
-                            "quadruped/", "")],
+                            "quadruped/", "", "jaco/")],
                 ("sweep", "results/skill_sweep/skill_sweep.json"),
                 ("sweep_repeat", "results/skill_sweep/repeat/skill_sweep.json"),
                 ("noise", "results/mmd_noise/noise.json"), ("noise", "results/mmd_noise/maze/noise.json"),
@@ -450,7 +518,7 @@ def test_generated_tables_in_the_docs_are_their_files_rendered(page):
     text = page.read_text()
     found = docs_tables.tables(text)
     assert [(k, f) for k, f, *_ in found] == MARKERS.get(page.name, []), page.name
-    assert all(end > start + 2 for *_, start, end in found), f"{page.name}: an empty generated table"
+    assert all(end > start + 2 for _, _, start, end, _ in found), f"{page.name}: an empty generated table"
     assert docs_tables.refresh(text) == text, f"{page.name}: a generated table differs; run python -m tools.docs_tables"
 
 
@@ -483,25 +551,74 @@ def test_skill_sweep_counts_are_the_files():
 
 
 def test_the_docs_command_rewrites_a_stale_cell(tmp_path, capsys):
-    """`python -m tools.docs_tables --check` finds a hand-edited verdict and a hand-edited noise number; without
-    --check it writes the report's cells back, and then --check is clean."""
+    """`python -m tools.docs_tables --check` finds a hand-edited verdict, maze mean, noise number, lambda-ablation
+    mean and correlation verdict; without --check it writes the report's cells back, and then --check is clean."""
     from tools import docs_tables
 
     shutil.copytree(ROOT / "docs", tmp_path / "docs")
     shutil.copy(ROOT / "README.md", tmp_path / "README.md")
     (tmp_path / "results").symlink_to(ROOT / "results")
-    readme, urlb = tmp_path / "README.md", tmp_path / "docs" / "urlb.md"
-    good = {p: p.read_text() for p in (readme, urlb)}
+    readme, urlb, maze = tmp_path / "README.md", tmp_path / "docs" / "urlb.md", tmp_path / "docs" / "maze_study.md"
+    good = {p: p.read_text() for p in (readme, urlb, maze)}
     row = next(line for line in good[readme].splitlines() if line.startswith("| HUSD (λ=1000) vs CIC |"))
     mean = next(line for line in good[readme].splitlines() if line.startswith("| HUSD | "))
     readme.write_text(good[readme].replace(row, row.rsplit("|", 2)[0] + "| ahead |")
                       .replace(mean, mean.replace(" ± ", "1 ± ", 1)))  # a maze mean edited by hand
-    start, end = docs_tables.tables(good[urlb])[-5][2:]  # the first noise table
+    start, end = docs_tables.tables(good[urlb])[-5][2:4]  # the first noise table
     lines = good[urlb].splitlines()
     lines[start + 2] = lines[start + 2].replace("0.", "9.", 1)
     urlb.write_text("\n".join(lines) + "\n")
+    lam = next(line for line in good[maze].splitlines() if line.startswith("| 1e3 | 3 |"))
+    rho = next(line for line in good[maze].splitlines() if line.startswith("| all runs | 70 |"))
+    maze.write_text(good[maze].replace(lam, lam.replace(" ± ", "1 ± ", 1)).replace(rho, rho.replace("agree", "x", 1)))
     assert docs_tables.main(docs_tables.Args(check=True), tmp_path) == 1
     assert "README.md: stale" in capsys.readouterr().out and readme.read_text() != good[readme]
     assert docs_tables.main(docs_tables.Args(), tmp_path) == 0
-    assert {p: p.read_text() for p in (readme, urlb)} == good
+    assert {p: p.read_text() for p in (readme, urlb, maze)} == good
     assert docs_tables.main(docs_tables.Args(check=True), tmp_path) == 0
+
+
+def test_a_maze_table_row_or_column_the_report_lacks_is_an_error():
+    """A maze_cells row must name a run set of summary.json and each column a metric: the error names the page and
+    what is wrong (lambda 7 was never trained; 'speed' is no metric)."""
+    from tools import docs_tables
+
+    head = "<!-- maze_cells: results/maze/summary.json maze=square_a -->\n\n| lambda | coverage |\n|---|---|\n"
+    with pytest.raises(KeyError, match="p.md, results/maze/summary.json: square_a/husd_lambda7 is no run set"):
+        docs_tables.refresh(head + "| 7 | 0.5 |\n", "p.md")
+    with pytest.raises(KeyError, match="no metric for the column 'speed'"):
+        docs_tables.refresh(head.replace("coverage", "speed") + "| 15 | 0.5 |\n", "p.md")
+    agg = json.loads((ROOT / "results/maze/summary.json").read_text())["aggregate"]
+    cover = agg["square_a/husd"]["coverage_all_0.5"]
+    assert f"| 15 (default) | {maze_report.fmt(cover)} |" in docs_tables.refresh(head + "| 15 (default) | 0 |\n")
+
+
+def test_every_comparison_of_a_quoted_report_is_in_the_docs():
+    """A page's verdict table chooses its rows, but across README and the docs each comparison of a report they
+    quote appears in some table: no awkward row of the report is left out."""
+    shown: dict[str, set[str]] = {}
+    for page in PAGES:
+        for target, rows, _ in verdict_tables(page.read_text()):
+            shown.setdefault(target, set()).update(r["comparison"] for r in rows)
+    assert shown, "no verdict table in the docs"
+    for target, names in shown.items():
+        comps = [c["name"] for c in json.loads((ROOT / target).read_text())["comparisons"]]
+        assert not [c for c in comps if c not in names], f"{target}: comparisons in no docs table"
+
+
+def test_husd_lambda_100_seeds_and_shares_are_the_reports():
+    """docs/urlb.md's HUSD (λ=100) on quadruped: the seeds the report keeps (report.md's count), each seed's
+    end-of-training MMD share and mean finetuning score (comparisons.json's mmd_share)."""
+    folder = ROOT / "results" / "urlb_reduced" / "quadruped"
+    saved = json.loads((folder / "comparisons.json").read_text())
+    rows = sorted((r for r in saved["mmd_share"]["runs"] if r["exp_name"] == "husd_ddpg_lam100"
+                   and r.get("finetune_score") is not None), key=lambda r: r["seed"])
+    seeds = and_list(str(r["seed"]) for r in rows)
+    assert f"| HUSD (λ=100) | {len(rows)} |" in (folder / "report.md").read_text()
+    page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    shares = and_list(f"{r['ratio']:.2f}" for r in rows)
+    scores = and_list(f"{r['finetune_score']:.3f}" for r in rows)
+    assert f"HUSD at quadruped's own lambda, 100 (its pilot's choice, the paper's estimator), has seeds {seeds}" in page
+    assert f"HUSD (λ=100): seeds {seeds};" in " ".join((ROOT / "README.md").read_text().split())
+    assert (f"MMD shares at the end of training are {shares} (seeds {seeds}, `quadruped/report.md`), beside the mean "
+            f"normalised final score of each seed's finetuning runs ({scores})") in page

@@ -61,8 +61,9 @@ def test_combine_and_count():
 
 
 def constructed(tmp_path: Path, verdict: str | None) -> Path:
-    """A root with one walker comparisons.json (its comparison's verdict `verdict`; None: no such comparison) and
-    the config.json of its HUSD run."""
+    """A root with one walker comparisons.json (its comparison's verdict `verdict`; None: no such comparison), the
+    config.json of its HUSD pretraining seeds 0, 1 and 2, and finished walker_stand finetunes of seeds 0 and 1 only
+    (the report keeps 2 seeds)."""
     rel = Path("results/r/walker/comparisons.json")
     comps = []
     if verdict is not None:
@@ -71,10 +72,15 @@ def constructed(tmp_path: Path, verdict: str | None) -> Path:
                       "last_mean": {"verdict": "cannot tell"}, "cluster": {"verdict": verdict}, "per_task": {}})
     (tmp_path / rel.parent).mkdir(parents=True)
     (tmp_path / rel).write_text(json.dumps({"tasks": ["walker_stand"], "runs": ["results/r"], "comparisons": comps}))
-    cfg = tmp_path / "results/r/pretrain/walker/husd_ddpg_lam1000/seed0/config.json"
-    cfg.parent.mkdir(parents=True)
-    cfg.write_text(json.dumps({"mmd_lambda": 1000.0, "mmd_estimator": "hsic", "hidden_dim": 64,
-                               "num_train_frames": 30000, "seed": 0}))
+    for seed in (0, 1, 2):
+        cfg = tmp_path / f"results/r/pretrain/walker/husd_ddpg_lam1000/seed{seed}/config.json"
+        cfg.parent.mkdir(parents=True)
+        cfg.write_text(json.dumps({"mmd_lambda": 1000.0, "mmd_estimator": "hsic", "hidden_dim": 64,
+                                   "num_train_frames": 30000, "seed": seed}))
+    for seed in (0, 1):
+        done = tmp_path / f"results/r/finetune/walker_stand/husd_ddpg_lam1000/seed{seed}/done.json"
+        done.parent.mkdir(parents=True)
+        done.write_text("{}")
     return tmp_path
 
 
@@ -89,7 +95,7 @@ def test_ledger_on_constructed_reports(tmp_path, verdict, want):
         assert row.evidence is None and ledger.link(row.evidence, ledger.PAGE) == "—"
         return
     assert row.husd == "HUSD (λ=1000), HSIC U-statistic"
-    assert row.scale == "walker (1 task), width 64, 30k pretraining frames, 1 seed"
+    assert row.scale == "walker (1 task), width 64, 30k pretraining frames, 2 seeds"  # the finetuned seeds
     assert row.last3 == "cannot tell" + ("" if want == "cannot tell" else " (differs)")
     assert row.cluster == want and row.borderline == ("yes" if verdict == "ahead" else "no")
 

@@ -544,6 +544,12 @@ def test_status_and_adopt_from_the_command_line(tmp_path, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in lines[:-1]] == [f"square_a/{m}/seed1" for m in maze_study.SCRIPTS]
     assert all(line.endswith(" not started") for line in lines[:-1]) and lines[-1] == f"0/5 runs done under {tmp_path}"
+    maze_report.main(["--status", "--seeds", "1", "--part", "core", "--methods", "cic", "apt", "--runs-dir",
+                      str(tmp_path)])  # --methods narrows --status as it narrows --launch
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines[:-1]] == [f"{z}/{m}/seed1" for z in maze_study.MAZES
+                                                        for m in maze_study.SCRIPTS if m in ("cic", "apt")]
+    assert lines[-1] == f"0/4 runs done under {tmp_path}"
     with pytest.raises(SystemExit, match="not a run of the study"):  # --adopt SRC RUN: two values
         maze_report.main(["--adopt", str(tmp_path), "square_a/husd_lambda7/seed1", "--runs-dir", str(tmp_path),
                           "--out", str(tmp_path)])

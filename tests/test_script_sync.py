@@ -26,7 +26,7 @@ SHARED = [
     "RUN_CONTROL_FLAGS", "LOG_EVERY", "by_setting",
 ]
 """top-level names (and Agent's methods) whose source must be identical in every script"""
-DIFF_BOUND = {"husd_ddpg": 115, "apt_ddpg": 185, "becl_ddpg": 190, "moss_ddpg": 170}
+DIFF_BOUND = {"husd_ddpg": 117, "apt_ddpg": 185, "becl_ddpg": 190, "moss_ddpg": 170}
 """the most lines `diff cic_ddpg.py <script>` may add and remove: HUSD's MMD term (its two estimators, lambda per
 domain), APT's ICM and missing skills, BeCL's one-hot skills and contrastive steps, MOSS's half skills and mode
 schedule"""

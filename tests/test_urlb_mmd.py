@@ -3,6 +3,7 @@ copy of TensorBoard events into scalars.csv, and tools/sweep.py's --exp-name-suf
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
@@ -12,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import urlb_env
 from tools import sweep, urlb_mmd
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -193,13 +195,14 @@ def test_husd_takes_the_pilots_lambda_per_domain_and_estimator_and_15_on_the_maz
         got, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id=domain, hidden_dim=32, batch_size=64,
                                                   mmd_estimator=estimator))
         assert got.mmd_lambda == lam, (domain, estimator)
-    for estimator in ("incomplete", "hsic"):  # a domain without a pilot takes walker's; without walker's, an error
-        args = husd_ddpg.Args(env_id="jaco_reach_top_left", hidden_dim=32, batch_size=64, mmd_estimator=estimator)
-        if ("walker", estimator) in chosen:
-            assert husd_ddpg.resolve(args)[0].mmd_lambda == chosen[("walker", estimator)]
-        else:
-            with pytest.raises(ValueError, match="no piloted lambda on URLB"):
-                husd_ddpg.resolve(args)
+    for domain, estimator in itertools.product(urlb_env.DOMAINS, ("incomplete", "hsic")):  # the rest: an error
+        if (domain, estimator) in chosen:
+            continue
+        args = husd_ddpg.Args(env_id=domain, hidden_dim=32, batch_size=64, mmd_estimator=estimator)
+        with pytest.raises(ValueError, match=f"--mmd-estimator {estimator} has no piloted lambda on {domain} "
+                                             r"\(piloted: [a-z, ]+\); pass --mmd-lambda"):
+            husd_ddpg.resolve(args)
+    assert ("jaco", "hsic") not in chosen  # so that the loop above checks the error at least once
     maze, _ = husd_ddpg.resolve(husd_ddpg.Args(hidden_dim=32, batch_size=64))
     assert maze.mmd_lambda == 15.0
     given, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id="walker", hidden_dim=32, batch_size=64, mmd_lambda=15.0))
@@ -246,3 +249,14 @@ def test_collect_writes_no_machine_path_into_a_committed_config(tmp_path):
     assert got == {**cfg, "run_dir": "runs/urlb/pretrain/walker/husd_ddpg/seed0",
                    "snapshot_path": "results/x/snapshot_10.pt"}
     assert urlb_mmd.portable_path("/tmp/elsewhere/file.pt") == "file.pt"
+
+
+def test_the_docs_jaco_choice_is_the_pilots():
+    """docs/urlb.md's jaco sentence: the smallest candidate already qualifies, and the value is the JSON's."""
+    choice = json.loads((Path(__file__).parent.parent / "results/urlb_pilot/mmd_share.json").read_text())[
+        "choices"]["jaco"]["incomplete"]
+    smallest = min(choice["ratios"], key=float)
+    assert float(smallest) == choice["mmd_lambda"] and choice["ratios"][smallest] >= 1
+    page = " ".join((Path(__file__).parent.parent / "docs" / "urlb.md").read_text().split())
+    assert (f"On jaco the paper's estimator at lambda {choice['mmd_lambda']:g} already reaches the rule's ratio, so "
+            f"jaco's rule value is {choice['mmd_lambda']:g}") in page

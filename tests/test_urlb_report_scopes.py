@@ -83,6 +83,21 @@ def test_one_exp_name_at_two_lambdas_is_refused(tmp_path):
         report(tmp_path, tmp_path / "out")
 
 
+def test_one_exp_name_at_two_lambdas_in_two_folders_is_refused_unless_labelled(tmp_path):
+    """Two --runs folders whose HUSD runs share an exp_name but not a lambda would merge into one row: refused;
+    with --labels they are two methods, each at its own lambda."""
+    for s in range(2):
+        run(tmp_path / "a", "husd_ddpg", "walker_stand", s, 0.5, lam=15.0)
+        run(tmp_path / "b", "husd_ddpg", "walker_stand", s + 2, 0.6, lam=1000.0)
+    roots = (str(tmp_path / "a"), str(tmp_path / "b"))
+    with pytest.raises(ValueError, match=r"different --mmd-lambda: \{'husd_ddpg': \[15.0, 1000.0\]\}"):
+        urlb_report.main(urlb_report.Args(runs=roots, out=str(tmp_path / "out"), reps=REPS))
+    assert not (tmp_path / "out").exists()
+    urlb_report.main(urlb_report.Args(runs=roots, labels=("a", "b"), out=str(tmp_path / "out"), reps=REPS))
+    saved = json.loads((tmp_path / "out" / "comparisons.json").read_text())
+    assert saved["husd_lambdas"] == {"husd_ddpg (a)": 15.0, "husd_ddpg (b)": 1000.0}
+
+
 def test_a_setting_trained_with_hsic_is_named_by_its_estimator(tmp_path):
     """Two HUSD settings at lambda 1000: the paper's estimator (no mmd_estimator in config.json, or "incomplete")
     keeps the plain name, the one trained with --mmd-estimator hsic is named "HUSD (λ=1000, HSIC)" in every output:

@@ -56,10 +56,15 @@ def refused(script, tmp_path, match, **kw):
     ({"becl_temperature": -1.0}, r"--becl-temperature must be finite and > 0, got -1.0"),
     ({"knn_clip": float("inf")}, r"--knn-clip must be finite and >= 0, got inf"),
     ({"skill_type": "none"}, r"--skill-type none is only for --from-scratch, which sets it; allowed: auto, uniform"),
+    ({"env_id": "walker_run", "mode": "finetune", "from_scratch": True, "skill_type": "onehot"},
+     r"--from-scratch has no skills; drop --skill-type=onehot"),  # was trained as the control, the flag ignored
+    ({"env_id": "walker_run", "mode": "finetune", "from_scratch": True, "skill_dim": 8},
+     r"--from-scratch has no skills; drop --skill-dim=8"),
 ])
 def test_bad_flags_are_refused_before_the_run_folder(script, tmp_path, kw, match):
-    if not all(has_flag(script, k) for k in kw):
-        pytest.skip(f"{script} has no flag {sorted(kw)}")
+    missing = sorted(k for k in kw if not has_flag(script, k))
+    if missing:
+        pytest.skip(f"{script} has no flag {missing}")
     refused(script, tmp_path, match, **kw)
 
 

@@ -13,6 +13,12 @@ KINDS:
 - `maze_means` (a summary.json of tools/maze_report.py): a table of methods (rows, by name: HUSD, CIC, MOSS, BeCL,
   APT..., uniform random actions) and, per maze of the study in turn, its headline metrics (coverage, final-state
   accuracy, I(final; z)); every cell is the report's mean ± standard error over seeds;
+- `maze_cells` (a summary.json of tools/maze_report.py): a table whose rows name a run set by their `method`
+  (as the report names it; HUSD where the table has no method column), `maze`, `lambda` and `batch` cells and by
+  the marker's options (`maze=NAME` where the table has no maze column, `skills=30`), and whose other columns
+  name metrics (MAZE_METRICS, `final modes (of K)`, `seeds`, `minutes`); every metric cell is rewritten;
+- `mmd_vs_mi` (tools/maze_mmd.py's mmd_vs_mi.json): the correlation table's rows chosen by their `runs` cell (a
+  group's name, or the name followed by a parenthesis), every other cell the report's;
 - `noise` (tools/mmd_noise.py's summary of a noise.json), `shares` and `choices` (tools/urlb_mmd.py's pilot runs
   and the lambda rule's choices of an mmd_share.json), `sweep` and `sweep_repeat` (tools/skill_sweep.py's
   per-method tables of a skill_sweep.json): the whole table.
@@ -30,7 +36,15 @@ from pathlib import Path
 import tyro
 
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
-MARKER = re.compile(r"^<!-- (verdicts|maze_means|noise|shares|choices|sweep|sweep_repeat): (\S+) -->$")
+KINDS = ("verdicts", "maze_means", "maze_cells", "mmd_vs_mi", "noise", "shares", "choices", "sweep", "sweep_repeat")
+MARKER = re.compile(rf"^<!-- ({'|'.join(KINDS)}): (\S+)((?: \w+=\S+)*) -->$")
+MAZE_METRICS = {"coverage": "coverage_all_0.5", "final-state acc.": "final_state_accuracy",
+                "trajectory acc.": "trajectory_accuracy", "I(final; z), nats": "mi_final_nats",
+                "mode purity": "mode_purity", "final spread": "final_spread"}
+"""a maze_cells table's metric columns: header -> summary.json's metric (also `final modes (of K)`, `seeds`,
+`minutes`)"""
+MAZE_KEYS = ("method", "maze", "lambda", "batch")
+"""a maze_cells table's columns that name the run set of a row (kept as written)"""
 
 
 @dataclass
@@ -95,36 +109,125 @@ def maze_means_rows(table: list[str], agg: dict, where: str) -> list[str]:
     if len(head) != 1 + len(keys):
         raise ValueError(f"{where}: a maze_means table has a method column and {len(keys)} metric columns "
                          f"({', '.join(f'{m} {k}' for m, k in keys)}); it has {len(head)} columns")
-    by_name = {"uniform random actions": "random"}
-    for m, name in maze_report.NAMES.items():
-        by_name[name] = m
     out = table[:2]
     for line in table[2:]:
         name = cells(line)[0]
-        method = next((m for n, m in by_name.items() if name == n or name.startswith(n + " (")), None)
-        if method is None or any(f"{maze}/{method}" not in agg for maze in maze_report.MAZES):
+        try:
+            method = maze_method(name)
+        except KeyError as e:
+            raise KeyError(f"{where}: {e.args[0]}") from None
+        if any(f"{maze}/{method}" not in agg for maze in maze_report.MAZES):
             raise KeyError(f"{where}: {name!r} is no method of the report")
         out.append(row_line([name, *(maze_report.fmt(agg[f"{maze}/{method}"][key]) for maze, key in keys)]))
     return out
 
 
-def renderers() -> dict[str, Callable[[Path, list[str], str], list[str]]]:
+def maze_method(name: str) -> str:
+    """The report's method of a row's name: HUSD, CIC, ..., 'uniform random actions', each maybe followed by a
+    parenthesis ('APT (one policy, 10 groups)')."""
+    from tools import maze_report
+
+    by_name = {"uniform random actions": "random", **{n: m for m, n in maze_report.NAMES.items()}}
+    method = next((m for n, m in by_name.items() if name == n or name.startswith(n + " (")), None)
+    if method is None:
+        raise KeyError(f"{name!r} is no method of the report")
+    return method
+
+
+def leading_number(cell: str) -> float:
+    """The number a key cell starts with ('15 (default)' -> 15, '1e2' -> 100)."""
+    m = re.match(r"[-+\d.e]+", cell)
+    if not m:
+        raise ValueError(f"{cell!r} does not start with a number")
+    return float(m.group())
+
+
+def maze_run_set(row: dict[str, str], options: dict[str, str]) -> str:
+    """summary.json's aggregate key of a maze_cells row: MAZE/METHOD[_lambdaL|_batchB|_30skills]."""
+    from tools import maze_report
+
+    method = maze_method(row["method"]) if "method" in row else "husd"
+    suffix = ""
+    if "lambda" in row and leading_number(row["lambda"]) != maze_report.DEFAULT_LAMBDA:
+        suffix = f"_lambda{leading_number(row['lambda']):.0f}"
+    if "batch" in row and leading_number(row["batch"]) != maze_report.STUDY_BATCH:
+        suffix = f"_batch{leading_number(row['batch']):.0f}"
+    if options.get("skills", "10") != "10":
+        suffix = f"_{options['skills']}skills"
+    maze = row.get("maze", options.get("maze"))
+    if maze is None:
+        raise KeyError("a maze_cells table needs a maze column or the marker's maze=NAME")
+    return f"{maze}/{method}{suffix}"
+
+
+def maze_cell(agg: dict, header: str) -> str:
+    from tools import maze_report
+
+    if header == "seeds":
+        return str(agg["n"])
+    if header.startswith("minutes"):
+        return f"{agg['minutes'][0]:.0f}"
+    if re.fullmatch(r"final modes \(of \d+\)", header):
+        return maze_report.fmt(agg["final_modes"])
+    if header not in MAZE_METRICS:
+        raise KeyError(f"no metric for the column {header!r} (known: {', '.join(MAZE_METRICS)}, final modes "
+                       "(of K), seeds, minutes)")
+    return maze_report.fmt(agg[MAZE_METRICS[header]])
+
+
+def maze_cells_rows(table: list[str], agg: dict, options: dict[str, str], where: str) -> list[str]:
+    """A maze table with its rows and key columns kept and every metric cell the report's."""
+    head = cells(table[0])
+    out = table[:2]
+    for line in table[2:]:
+        row = dict(zip(head, cells(line), strict=True))
+        try:
+            key = maze_run_set(row, options)
+            if key not in agg:
+                raise KeyError(f"{key} is no run set of the report")
+            out.append(row_line([v if h in MAZE_KEYS else maze_cell(agg[key], h) for h, v in row.items()]))
+        except (KeyError, ValueError) as e:
+            raise type(e)(f"{where}: {e.args[0]}") from None
+    return out
+
+
+def mmd_vs_mi_rows(table: list[str], result: dict, where: str) -> list[str]:
+    """The MMD-against-I correlation table with its rows (by their `runs` cell) and headers kept."""
+    from tools import maze_mmd
+
+    groups = result["spearman"]["final"]
+    out = table[:2]
+    for line in table[2:]:
+        name = cells(line)[0]
+        group = next((g for g in groups if name == g or name.startswith(g + " (")), None)
+        if group is None:
+            raise KeyError(f"{where}: {name!r} is no group of the correlations ({', '.join(groups)})")
+        out.append(row_line([name, *maze_mmd.correlation_cells(result["spearman"], group)]))
+    return out
+
+
+def renderers() -> dict[str, Callable[[Path, list[str], str, dict[str, str]], list[str]]]:
     from tools import mmd_noise, skill_sweep, urlb_mmd
 
-    def whole(render):
-        return lambda path, table, where: render(json.loads(path.read_text()))
+    def read(path):
+        return json.loads(path.read_text())
 
-    return {"verdicts": lambda path, table, where: verdict_rows(table, report_cells(path), where),
-            "maze_means": lambda path, table, where: maze_means_rows(
-                table, json.loads(path.read_text())["aggregate"], where),
+    def whole(render):
+        return lambda path, table, where, options: render(read(path))
+
+    return {"verdicts": lambda path, table, where, options: verdict_rows(table, report_cells(path), where),
+            "maze_means": lambda path, table, where, options: maze_means_rows(table, read(path)["aggregate"], where),
+            "maze_cells": lambda path, table, where, options: maze_cells_rows(
+                table, read(path)["aggregate"], options, where),
+            "mmd_vs_mi": lambda path, table, where, options: mmd_vs_mi_rows(table, read(path), where),
             "noise": whole(lambda d: mmd_noise.summary_table(d["summary"])), "shares": whole(urlb_mmd.share_table),
             "choices": whole(urlb_mmd.choice_table), "sweep": whole(lambda d: skill_sweep.summary_table(d["summary"])),
             "sweep_repeat": whole(lambda d: skill_sweep.repeat_table(d["summary"]))}
 
 
-def tables(text: str) -> list[tuple[str, str, int, int]]:
-    """(kind, file, first line, end line) of each generated table of a page: the table's lines after its marker
-    and a blank line, up to the first line that is not a table row."""
+def tables(text: str) -> list[tuple[str, str, int, int, dict[str, str]]]:
+    """(kind, file, first line, end line, the marker's options) of each generated table of a page: the table's
+    lines after its marker and a blank line, up to the first line that is not a table row."""
     lines = text.splitlines()
     out = []
     for i, line in enumerate(lines):
@@ -134,7 +237,8 @@ def tables(text: str) -> list[tuple[str, str, int, int]]:
             end = start
             while end < len(lines) and lines[end].startswith("|"):
                 end += 1
-            out.append((m.group(1), m.group(2), start, end))
+            options = dict(o.split("=", 1) for o in m.group(3).split())
+            out.append((m.group(1), m.group(2), start, end, options))
     return out
 
 
@@ -142,8 +246,8 @@ def refresh(text: str, page: str = "page", root: Path = ROOT) -> str:
     """The page with every generated table rendered anew from its file."""
     lines = text.splitlines()
     render = renderers()
-    for kind, target, start, end in reversed(tables(text)):
-        lines[start:end] = render[kind](root / target, lines[start:end], f"{page}, {target}")
+    for kind, target, start, end, options in reversed(tables(text)):
+        lines[start:end] = render[kind](root / target, lines[start:end], f"{page}, {target}", options)
     return "\n".join(lines) + ("\n" if text.endswith("\n") else "")
 
 

@@ -6,7 +6,8 @@
 Each claim of the paper (its words, short, and where it is) is tied to rows of the committed reports' JSON under
 `results/` (tools/maze_report.py's `results/maze/summary.json`, tools/maze_mmd.py's `results/maze/mmd_vs_mi.json`,
 tools/urlb_report.py's `results/urlb_reduced/comparisons.json`, `walker/` and `quadruped/comparisons.json`) and to the
-`config.json` of the HUSD runs those rows compare (the lambda, the estimator, the width, the frames, the seeds).
+`config.json` of the HUSD runs those rows compare (the lambda, the estimator, the width, the frames) and the seeds
+the report keeps (those with a finished finetuning run on every task of the report).
 Nothing is recomputed: the ledger's verdict is the report's verdict word read against the claim's direction
 (`claim_verdict`), several rows combined by `combine`, a count of per-task verdicts by `count_verdict`.
 tests/test_ledger.py checks that the committed page and README block are what this writes.
@@ -22,6 +23,8 @@ from pathlib import Path
 
 import tyro
 
+from tools.urlb_names import PAPER_ESTIMATOR
+
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
 PAGE = Path("docs/ledger.md")
 README = Path("README.md")
@@ -32,9 +35,6 @@ OPPOSITE = {"ahead": "behind", "behind": "ahead"}
 SYNONYMS = {"agree": "ahead", "disagree": "behind"}
 """tools/maze_mmd.py's words for a rank correlation whose interval lies above (below) 0"""
 ESTIMATORS = {"incomplete": "incomplete U-statistic", "hsic": "HSIC U-statistic"}
-DEFAULT_ESTIMATOR = "incomplete"
-"""a config.json without `mmd_estimator` predates the flag: its run used the one estimator there was, the paper's
-incomplete U-statistic (the flag's default, unchanged)"""
 
 MAPPING = (f"A claim says which way a comparison of a report should come out (A ahead of B, or A behind B). The "
            f"report's verdict, by the rule of `tools/verdicts.py`, in that direction makes the claim "
@@ -172,7 +172,7 @@ CLAIMS = (
     Claim('"HUSD consistently surpasses CIC": quadruped, HUSD at quadruped\'s own λ (100, its pilot\'s choice)',
           "Sec. 4.2.2, Table 4", QUADRUPED, ("HUSD (λ=100) vs CIC",),
           readme="URLB: the same at quadruped's own λ (100)"),
-    Claim('"HUSD consistently surpasses CIC": jaco', "Sec. 4.2.2, Table 4", untested="jaco's 4 tasks"),
+    Claim('"HUSD consistently surpasses CIC": jaco', "Sec. 4.2.2, Table 4", untested="HUSD's runs on jaco's 4 tasks"),
     Claim('"HUSD consistently surpasses CIC": walker and quadruped together (IQM over 8 tasks)',
           "Sec. 4.2.2, Table 4", ALL, ("HUSD (λ=1000) vs CIC",)),
     Claim('"HUSD consistently surpasses CIC across 11/12 tasks", per task on the tasks tested here',
@@ -184,6 +184,8 @@ CLAIMS = (
           "Sec. 4.2, Fig. 5", WALKER, ("HUSD (λ=1000) vs DDPG, no pretraining",)),
     Claim("pretrained skills help finetuning: quadruped", "Sec. 4.2, Fig. 5", QUADRUPED,
           ("HUSD (λ=1000) vs DDPG, no pretraining",)),
+    Claim("pretrained skills help finetuning: quadruped, HUSD at quadruped's own λ (100)", "Sec. 4.2, Fig. 5",
+          QUADRUPED, ("HUSD (λ=100) vs DDPG, no pretraining",)),
     Claim("pretrained skills help finetuning: walker and quadruped together", "Sec. 4.2, Fig. 5", ALL,
           ("HUSD (λ=1000) vs DDPG, no pretraining",),
           readme="URLB: pretraining helps finetuning, walker and quadruped (Sec. 4.2)"),
@@ -229,6 +231,15 @@ def configs(root: Path, folders: list[str], domain: str, exp: str) -> list[dict]
     return found
 
 
+def kept_seeds(root: Path, folders: list[str], tasks: list[str], exp: str) -> set[int]:
+    """The seeds of `exp` with a finished finetuning run on every one of `tasks` in the report's run folders: the
+    seeds the report keeps (a seed still missing a task is left out of it)."""
+    def seeds(task: str) -> set[int]:
+        return {int(p.parent.name.removeprefix("seed")) for folder in folders
+                for p in (root / folder / "finetune" / task / exp).glob("seed*/done.json")}
+    return set.intersection(*(seeds(t) for t in tasks)) if tasks else set()
+
+
 def maze_configs(root: Path, exp: str) -> list[dict]:
     return [json.loads(p.read_text()) for m in MAZES for p in sorted((root / "results/maze" / m / exp).glob(
         "seed*/config.json"))]
@@ -245,7 +256,8 @@ def husd_label(cfgs: list[dict]) -> str:
     if not cfgs:
         raise ValueError("no config.json for a HUSD row of the ledger")
     lams = sorted({float(c["mmd_lambda"]) for c in cfgs})
-    est = one({c.get("mmd_estimator", DEFAULT_ESTIMATOR) for c in cfgs}, "the estimator")
+    # a config.json without `mmd_estimator` predates the flag: its run used the one estimator there was, the paper's
+    est = one({c.get("mmd_estimator", PAPER_ESTIMATOR) for c in cfgs}, "the estimator")
     return f"HUSD (λ={', '.join(f'{lam:g}' for lam in lams)}), {ESTIMATORS.get(est, est)}"
 
 
@@ -303,7 +315,7 @@ def read_urlb(root: Path, claim: Claim, report: dict, row: Row) -> None:
         row.husd = husd_label(cfgs)
         width = one({c["hidden_dim"] for c in cfgs}, "the width")
         train = one({c["num_train_frames"] for c in cfgs}, "the frames")
-        seeds = {c["seed"] for c in cfgs}
+        seeds = set.union(*(kept_seeds(root, report["runs"], report["tasks"], exp) for exp in husd))
         n = len(report["tasks"])
         row.scale = (f"{' + '.join(domains)} ({n} task{'s' if n != 1 else ''}), width {width}, {frames(train)} "
                      f"pretraining frames, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}")

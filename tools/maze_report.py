@@ -118,7 +118,7 @@ class Args:
     part: tuple[Literal["core", "tree30", "lambda", "batch", "large_lambda"], ...] = PARTS
     """parts of the study to launch or list (large_lambda, an investigation, only when named)"""
     methods: Annotated[tuple[str, ...], tyro.conf.arg(help_behavior_hint="(default: all of the study's)")] = ()
-    """launch only these methods, e.g. cic husd_lambda0"""
+    """launch, or with --status list, only these methods, e.g. cic husd_lambda0"""
     mazes: tuple[Literal["square_a", "square_tree"], ...] = MAZES
     """launch (or list with --status) only the runs on these mazes"""
     workers: int = 2
@@ -419,7 +419,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"adopted {a.adopt[0]} as {run.rel} (settings checked)")
         return
     if a.status:
-        print_status(selected_runs(a), a.runs_dir)
+        print_status(runs_to_launch(a), a.runs_dir)
         return
     if a.launch:
         launch_all(runs_to_launch(a), a.runs_dir, a.out, a.retry_failed, a.workers, extra)

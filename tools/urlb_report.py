@@ -1039,19 +1039,19 @@ def check_args(a: Args) -> None:
 
 def collect_all(a: Args) -> tuple[list[RunResult], list[str], HusdSettings]:
     """The finished runs under every --runs folder (its methods labelled by --labels) that --tasks and --methods
-    keep, the notes on the unfinished ones, and the HUSD settings of the runs found (husd_settings, each folder's
-    runs checked on their own, a later folder's setting of a method in place of an earlier one's)."""
-    results, unfinished, settings = [], [], {}
+    keep, the notes on the unfinished ones, and the HUSD settings of the runs found (husd_settings over every
+    folder's runs together: one method's runs from two unlabelled folders at two lambdas are an error, not one row)."""
+    results, unfinished = [], []
     for root, label in zip(roots(a), a.labels or [""] * len(roots(a)), strict=True):
         r, u = collect(Path(root), label)
-        settings |= husd_settings(r)
         results += r
         unfinished += u
+    settings = husd_settings(results)
     if a.tasks:
         results = [r for r in results if r.task in a.tasks]
     if a.methods:
         results = [r for r in results if r.method.partition(" (")[0] in a.methods]
-    return results, unfinished, MappingProxyType(settings)
+    return results, unfinished, settings
 
 
 def main(a: Args) -> dict:
