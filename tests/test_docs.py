@@ -251,6 +251,18 @@ def test_committed_results_hold_no_machine_paths():
     assert not found
 
 
+def test_committed_snapshots_hold_no_machine_paths():
+    """No committed snapshot's stored arguments name a folder of the machine that made it (tools/urlb_mmd.py's
+    collect rewrites them as it copies)."""
+    import torch
+
+    found = []
+    for path in sorted((ROOT / "results").rglob("snapshot_*.pt")):
+        args = torch.load(path, map_location="cpu", weights_only=False, mmap=True).get("args", {})
+        found += [f"{path.relative_to(ROOT)}: {k}" for k, v in args.items() if isinstance(v, str) and v.startswith("/")]
+    assert not found
+
+
 def test_committed_runs_record_the_device_they_used():
     """`cuda` in a committed config.json is the device the run used: false for every run made with a CPU build of
     torch (which cannot use CUDA)."""

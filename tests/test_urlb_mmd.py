@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 import urlb_env
 from tools import sweep, urlb_mmd
@@ -74,8 +75,9 @@ def test_events_become_the_same_scalars_csv(tmp_path):
         w.add_scalar("eval/episode_reward", 5.0, step)  # not a training scalar
     w.add_scalar("charts/r_entropy_std", 0.75, 2000)  # a step logged twice keeps its last value
     w.close()
-    for name in ("eval.csv", "done.json", "snapshot_100.pt", "snapshot_2000.pt", "checkpoint.pt"):
+    for name in ("eval.csv", "done.json", "snapshot_100.pt", "checkpoint.pt"):
         (src / name).write_text(name)
+    torch.save({"frame": 2000, "args": {"run_dir": "runs/x"}}, src / "snapshot_2000.pt")
     # made by a script that recorded the --cuda flag, with a CPU build of torch: the copy says the device
     cfg = {"exp_name": "husd_ddpg", "mode": "pretrain", "num_train_frames": 2000, "cuda": True,
            "versions": {"torch": "2.13.0+cpu"}, "track": True}
@@ -96,7 +98,7 @@ def test_events_become_the_same_scalars_csv(tmp_path):
     # a pretraining run keeps its last snapshot (what finetuning starts from), not the earlier ones or the checkpoint
     assert sorted(p.name for p in copied[0].iterdir()) == ["config.json", "done.json", "eval.csv", "scalars.csv",
                                                            "snapshot_2000.pt"]
-    assert (copied[0] / "snapshot_2000.pt").read_text() == "snapshot_2000.pt"
+    assert (copied[0] / "snapshot_2000.pt").read_bytes() == (src / "snapshot_2000.pt").read_bytes()  # no path to fix
 
 
 def test_sweep_suffix_makes_its_own_row_and_leaves_the_control(tmp_path):
@@ -249,6 +251,27 @@ def test_collect_writes_no_machine_path_into_a_committed_config(tmp_path):
     assert got == {**cfg, "run_dir": "runs/urlb/pretrain/walker/husd_ddpg/seed0",
                    "snapshot_path": "results/x/snapshot_10.pt"}
     assert urlb_mmd.portable_path("/tmp/elsewhere/file.pt") == "file.pt"
+
+
+def test_collect_writes_no_machine_path_into_a_committed_snapshot(tmp_path):
+    """A pretraining snapshot stores the script's arguments: the copy's absolute run folder becomes the runs-relative
+    one, its weights and other entries stay as they were."""
+    src = tmp_path / "src" / "pretrain" / "walker" / "cic_ddpg" / "seed0"
+    src.mkdir(parents=True)
+    cfg = {"exp_name": "cic_ddpg", "mode": "pretrain", "num_train_frames": 10, "seed": 0, "env_id": "walker",
+           "run_dir": "/home/someone/runs/urlb/pretrain/walker/cic_ddpg/seed0"}
+    (src / "config.json").write_text(json.dumps(cfg))
+    (src / "done.json").write_text("{}")
+    weights = {"w": torch.arange(6.0).reshape(2, 3), "b": torch.tensor([0.5, -1.0])}
+    torch.save({"frame": 10, "args": {**cfg, "seed": 0, "snapshot_path": None}, "actor": weights},
+               src / "snapshot_10.pt")
+    urlb_mmd.collect_runs(tmp_path / "src", tmp_path / "dst")
+    dst = tmp_path / "dst" / "pretrain" / "walker" / "cic_ddpg" / "seed0" / "snapshot_10.pt"
+    got = torch.load(dst, weights_only=False)
+    assert got["args"] == {**cfg, "run_dir": "runs/urlb/pretrain/walker/cic_ddpg/seed0", "snapshot_path": None}
+    assert got["frame"] == 10 and got["actor"].keys() == weights.keys()
+    assert all(torch.equal(got["actor"][k], v) for k, v in weights.items())
+    assert b"/home/someone" not in dst.read_bytes()
 
 
 def test_the_docs_jaco_choice_is_the_pilots():

@@ -116,7 +116,7 @@ def collect_runs(src_root: Path, dst_root: Path) -> list[Path]:
             cfg = copy_config(src / "config.json", dst / "config.json")
             last = src / f"snapshot_{cfg.get('num_train_frames')}.pt"
             if cfg.get("mode") == "pretrain" and last.exists():
-                shutil.copy2(last, dst / last.name)
+                copy_snapshot(last, dst / last.name)
         copied.append(dst)
     return copied
 
@@ -138,6 +138,23 @@ def copy_config(src: Path, dst: Path) -> dict:
         raise ValueError(f"{src}: could not rewrite its machine paths")
     dst.write_text(text)
     return cfg
+
+
+def copy_snapshot(src: Path, dst: Path) -> None:
+    """Copy a pretraining snapshot; where the script's arguments it stores (`args`) name a machine's absolute
+    folders (a run launched with --runs-dir /abs/...), the copy names them as portable_path does, and every
+    weight and other entry is unchanged."""
+    import torch
+
+    snap = torch.load(src, map_location="cpu", weights_only=False)
+    args = snap.get("args") if isinstance(snap, dict) else None
+    machine = {k: v for k, v in (args or {}).items() if isinstance(v, str) and v.startswith("/")}
+    if not machine:
+        shutil.copy2(src, dst)
+        return
+    snap["args"] = {**args, **{k: portable_path(v) for k, v in machine.items()}}
+    torch.save(snap, dst)
+    shutil.copystat(src, dst)
 
 
 def portable_path(path: str) -> str:
