@@ -562,6 +562,21 @@ def test_skill_sweep_counts_are_the_files():
                 f"{len(again)}" in page)
 
 
+def test_the_quadruped_candidates_spread_is_the_files():
+    """docs/urlb.md's sentence on how far apart quadruped's candidates score: each number the summary's, the
+    ordering it states true of them."""
+    rows = {r["method"]: r for r in json.loads((ROOT / "results" / "skill_sweep" / "skill_sweep.json").read_text())
+            ["summary"] if r["domain"] == "quadruped"}
+    step, spread = "mean_step_back_to_back", "mean_spread_reset"
+    low, cic, own = rows["husd_ddpg_lam1000"], rows["cic_ddpg"], rows["husd_ddpg_lam100"]
+    want = (f"On quadruped the candidates of HUSD (λ=1000) score closest together (mean step {low[step]:.4f}, spread "
+            f"{low[spread]:.4f}; CIC {cic[step]:.4f} and {cic[spread]:.4f}; HUSD (λ=100) {own[step]:.4f} and "
+            f"{own[spread]:.4f})")
+    assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    assert all(low[k] == min(r[k] for r in rows.values()) for k in (step, spread))
+    assert own[step] >= cic[step] and own[spread] >= cic[spread]  # "at least as far apart as CIC's on both"
+
+
 def test_the_docs_command_rewrites_a_stale_cell(tmp_path, capsys):
     """`python -m tools.docs_tables --check` finds a hand-edited verdict, maze mean, noise number, lambda-ablation
     mean and correlation verdict; without --check it writes the report's cells back, and then --check is clean."""

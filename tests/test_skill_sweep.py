@@ -95,13 +95,17 @@ def test_summary_counts_changed_choices_and_the_loss():
     assert s["mean_loss"] == pytest.approx(((0.4 - 0.3) + 0.0) / 2)
     assert (s["first_back_to_back"], s["first_reset"]) == (2, 2)  # every index is among the first 4
     assert "repeat_same_choice" not in s  # no second reset scored
+    # steps |0.4| + |0.3| over 2 and |0.1| + |0.1| over 2; population sds of the reset scores
+    assert s["mean_step_back_to_back"] == pytest.approx((0.35 + 0.1) / 2)
+    assert s["mean_spread_reset"] == pytest.approx((np.sqrt(((np.array([0.4, 0.3, 0.1]) - 0.8 / 3) ** 2).mean())
+                                                    + np.sqrt(2 / 3) * 0.1) / 2)
     rows[0].reset_repeat, rows[1].reset_repeat = [0.1, 0.3, 0.2], [0.0, 0.1, 0.3]  # choices #1, #2; rho -0.5, 1
     (s,) = skill_sweep.summary(rows)
     assert s["repeat_same_choice"] == 1 and s["median_rho_repeat"] == pytest.approx((-0.5 + 1.0) / 2)
 
 
 @pytest.mark.slow
-def test_a_finetuning_runs_logged_sweep_is_reproduced_and_rescored(tmp_path, walker_pretraining_runs):
+def test_a_finetuning_runs_logged_sweep_is_reproduced_and_rescored(tmp_path, walker_pretraining_runs, monkeypatch):
     """A real (tiny) finetuning run's logged sweep is what back_to_back computes from its snapshot; the tool finds
     the run in a study folder and writes its report."""
     study = tmp_path / "study"
@@ -125,6 +129,20 @@ def test_a_finetuning_runs_logged_sweep_is_reproduced_and_rescored(tmp_path, wal
     report = json.loads((tmp_path / "out" / "skill_sweep.json").read_text())
     assert report["summary"][0]["runs"] == 1 and len(report["runs"][0]["reset"]) == 6
     assert "| walker | husd_ddpg | 1 |" in (tmp_path / "out" / "skill_sweep.md").read_text()
+    # a rerun takes the run from the report instead of scoring it again, and writes the same files; --fresh scores
+    written = {p.name: p.read_text() for p in (tmp_path / "out").iterdir()}
+
+    def rescore(*args, **kwargs):
+        raise AssertionError("scored a run the report holds")
+
+    monkeypatch.setattr(skill_sweep, "rescore", rescore)
+    again = skill_sweep.Args(runs=(str(study),), out=str(tmp_path / "out"), domains=("walker",))
+    assert skill_sweep.main(again) == rows
+    assert {p.name: p.read_text() for p in (tmp_path / "out").iterdir()} == written
+    with pytest.raises(AssertionError, match="scored a run"):
+        skill_sweep.main(skill_sweep.Args(**{**vars(again), "fresh": True}))
+    with pytest.raises(AssertionError, match="scored a run"):  # the report has no second reset
+        skill_sweep.main(skill_sweep.Args(**{**vars(again), "repeat": True}))
 
 
 def test_bad_study_folder_is_refused(tmp_path):

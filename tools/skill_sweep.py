@@ -22,7 +22,10 @@ finetuning run's logged scores.
 It writes OUT/skill_sweep.json (per run: both score vectors, both choices) and OUT/skill_sweep.md (per domain and
 method: how often the choice changes, what the back-to-back choice loses when every candidate is scored from a
 reset, the rank correlation of the two score vectors, how often each protocol picks one of the first four
-candidates). Finetuning itself keeps the paper's sweep.
+candidates, and how far apart the candidates score: the mean change between consecutive candidates of the
+back-to-back sweep, the standard deviation over the candidates from a reset). Finetuning itself keeps the paper's
+sweep. A run already in OUT/skill_sweep.json (the same logged sweep, and with --repeat its second reset) is not
+scored again: a rerun scores the runs that landed since (--fresh scores every run anew).
 """
 
 from __future__ import annotations
@@ -60,6 +63,8 @@ class Args:
     repeat: bool = False
     """also score every candidate from a second reset (seed + 1: another initial state, another noise stream), to
     measure how much one reset's scores and choice are themselves chance"""
+    fresh: bool = False
+    """score every run anew, even those OUT/skill_sweep.json already holds"""
 
 
 @dataclass
@@ -204,7 +209,8 @@ def pair_stats(r: Rescored) -> dict:
     return extra | {"back_to_back_choice": ib, "reset_choice": iz, "same": ib == iz,
                     "logged_matches": ib == r.logged_choice, "loss": float(z[iz] - z[ib]),
                     "reset_best": float(z[iz]), "rho": float(rho), "first_back_to_back": ib < FIRST,
-                    "first_reset": iz < FIRST, "candidates": len(b)}
+                    "first_reset": iz < FIRST, "candidates": len(b),
+                    "step_back_to_back": float(np.abs(np.diff(b)).mean()), "spread_reset": float(z.std())}
 
 
 def summary(rows: list[Rescored]) -> list[dict]:
@@ -220,7 +226,9 @@ def summary(rows: list[Rescored]) -> list[dict]:
                     "mean_reset_best": float(np.mean([s["reset_best"] for s in stats])),
                     "median_rho": float(np.nanmedian([s["rho"] for s in stats])),
                     "first_back_to_back": sum(s["first_back_to_back"] for s in stats),
-                    "first_reset": sum(s["first_reset"] for s in stats)})
+                    "first_reset": sum(s["first_reset"] for s in stats),
+                    "mean_step_back_to_back": float(np.mean([s["step_back_to_back"] for s in stats])),
+                    "mean_spread_reset": float(np.mean([s["spread_reset"] for s in stats]))})
         if all("repeat_same" in s for s in stats):
             out[-1] |= {"repeat_same_choice": sum(s["repeat_same"] for s in stats),
                         "median_rho_repeat": float(np.nanmedian([s["rho_repeat"] for s in stats]))}
@@ -230,11 +238,12 @@ def summary(rows: list[Rescored]) -> list[dict]:
 def summary_table(table: list[dict]) -> list[str]:
     """The per-method table of skill_sweep.md (docs/urlb.md shows it under a `sweep` marker)."""
     lines = ["| domain | method | runs | same choice | logged choice = argmax | mean loss | mean reset best | "
-             f"median rank corr. | first {FIRST}: back to back | first {FIRST}: reset |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             f"median rank corr. | first {FIRST}: back to back | first {FIRST}: reset | mean step: back to back | "
+             "spread: reset |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     return lines + [f"| {s['domain']} | {s['method']} | {s['runs']} | {s['same_choice']} | "
                     f"{s['logged_choice_is_argmax']} | {s['mean_loss']:.4f} | {s['mean_reset_best']:.4f} | "
-                    f"{s['median_rho']:+.2f} | {s['first_back_to_back']} | {s['first_reset']} |" for s in table]
+                    f"{s['median_rho']:+.2f} | {s['first_back_to_back']} | {s['first_reset']} | "
+                    f"{s['mean_step_back_to_back']:.4f} | {s['mean_spread_reset']:.4f} |" for s in table]
 
 
 def repeat_table(table: list[dict]) -> list[str]:
@@ -254,7 +263,9 @@ def write(rows: list[Rescored], out: Path, command: str) -> None:
              "with a logged sweep, its candidates' logged scores (back to back, the paper's sweep) against the "
              "same candidates each scored from the same reset with the same noise, no training. 'loss': the "
              "reset-scored best minus the reset score of the back-to-back choice (mean reward per step; 0 when "
-             f"they agree); 'first {FIRST}': choices among the first {FIRST} candidates.", "",
+             f"they agree); 'first {FIRST}': choices among the first {FIRST} candidates; 'mean step': the mean "
+             "absolute change of the logged score from one candidate to the next; 'spread': the standard deviation "
+             "of the reset scores over the candidates (each a mean over runs).", "",
              *summary_table(table)]
     if table and all("repeat_same_choice" in t for t in table):
         lines += ["", "Two resets (seed and seed + 1: another initial state and noise stream) against each other: how "
@@ -268,6 +279,16 @@ def write(rows: list[Rescored], out: Path, command: str) -> None:
     (out / "skill_sweep.md").write_text("\n".join(lines) + "\n")
 
 
+def reported(path: Path, repeat: bool) -> dict[str, Rescored]:
+    """The runs an earlier report at `path` scored ({} if there is none), with --repeat only those it scored from
+    both resets."""
+    if not path.is_file():
+        return {}
+    names = Rescored.__dataclass_fields__
+    rows = [Rescored(**{k: v for k, v in r.items() if k in names}) for r in json.loads(path.read_text())["runs"]]
+    return {r.run: r for r in rows if r.reset_repeat is not None or not repeat}
+
+
 def main(a: Args) -> list[Rescored]:
     torch.set_num_threads(1)
     pairs = finetuning_runs(a.runs, a.domains)
@@ -276,13 +297,14 @@ def main(a: Args) -> list[Rescored]:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     partial = out / PARTIAL  # the runs re-scored so far: an interrupted command goes on from there
-    done = {}
+    done = {} if a.fresh else reported(out / "skill_sweep.json", a.repeat)
     if partial.exists():
-        done = {r["run"]: Rescored(**r) for r in map(json.loads, partial.read_text().splitlines())}
+        done |= {r["run"]: Rescored(**r) for r in map(json.loads, partial.read_text().splitlines())}
     rows = []
     for run, snapshot in pairs:
-        if portable(run) in done:
-            rows.append(done[portable(run)])
+        old = done.get(portable(run))
+        if old is not None and old.back_to_back == logged_sweep(run / "scalars.csv")[0]:
+            rows.append(old)
             continue
         rows.append(rescore(run, snapshot, a.repeat))
         with partial.open("a") as f:
@@ -294,7 +316,7 @@ def main(a: Args) -> list[Rescored]:
     opts += [] if a.domains == ("walker", "quadruped") else ["--domains", *a.domains]
     opts += ["--repeat"] if a.repeat else []
     write(rows, out, " ".join(["python -m tools.skill_sweep", *opts, "--out", a.out]))
-    partial.unlink()
+    partial.unlink(missing_ok=True)
     return rows
 
 
