@@ -841,6 +841,14 @@ def check_schedule(args: Args) -> None:
         raise ValueError(f"--num-seed-frames {args.num_seed_frames} leaves no update: updates begin after the seed "
                          f"frames and the run ends at --num-train-frames {n}; allowed: --num-seed-frames <= "
                          f"{last_update}")
+    if args.snapshot_frames != Args.snapshot_frames:  # the default names the paper's frames, past a short run's end
+        if args.is_maze or args.mode == "finetune":
+            writes = "maze pretraining writes one snapshot, at its end" if args.is_maze else "finetuning writes none"
+            raise ValueError(f"--snapshot-frames is read only by URLB pretraining; {writes}: drop --snapshot-frames")
+        outside = [f for f in args.snapshot_frames if not 1 <= f <= n]
+        if outside:
+            raise ValueError(f"--snapshot-frames {' '.join(map(str, outside))} lies outside the run, so no snapshot "
+                             f"would be written there; allowed: 1 to --num-train-frames {n}")
 
 
 def replay_capacity(args: Args) -> int:

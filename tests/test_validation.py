@@ -60,6 +60,13 @@ def refused(script, tmp_path, match, **kw):
      r"--from-scratch has no skills; drop --skill-type=onehot"),  # was trained as the control, the flag ignored
     ({"env_id": "walker_run", "mode": "finetune", "from_scratch": True, "skill_dim": 8},
      r"--from-scratch has no skills; drop --skill-dim=8"),
+    ({"snapshot_frames": (500,)},
+     r"--snapshot-frames is read only by URLB pretraining; maze pretraining writes one snapshot, at its end: drop"),
+    ({"env_id": "walker_run", "mode": "finetune", "from_scratch": True, "snapshot_frames": (500,)},
+     r"--snapshot-frames is read only by URLB pretraining; finetuning writes none: drop --snapshot-frames"),
+    ({"env_id": "walker", "num_train_frames": 2000, "snapshot_frames": (0, 1000, 3000)},
+     r"--snapshot-frames 0 3000 lies outside the run, so no snapshot would be written there; allowed: 1 to "
+     r"--num-train-frames 2000"),
 ])
 def test_bad_flags_are_refused_before_the_run_folder(script, tmp_path, kw, match):
     missing = sorted(k for k in kw if not has_flag(script, k))
