@@ -47,6 +47,9 @@ RUN_CONTROL_FLAGS = {"resume", "checkpoint_every", "progress", "threads", "track
 ARCHITECTURE = ("hidden_dim", "icm_rep_dim")
 """flags a finetuning run takes from its snapshot (the shapes of the networks)"""
 LOG_EVERY = 1000
+SETTING_FLAGS = {"eval_every_frames": "URLB", "num_eval_episodes": "URLB", "capture_video": "URLB",
+                 "expert_table": "URLB", "num_eval_trajectories": "maze"}
+"""flags read in one setting only: given away from their default in the other, they would be ignored"""
 """updates between two logs of the losses and rewards (their means over these updates)"""
 DEFAULTS: dict[str, dict[str, int | float | str]] = {
     "num_train_frames": {"maze": 125_000, "URLB": 2_000_000, "finetuning": 100_000},  # maze: 2,500 episodes x 50
@@ -679,6 +682,12 @@ def resolve(args: Args) -> tuple[Args, dict | None]:
     elif args.mode == "finetune":
         raise ValueError("the maze has no extrinsic reward to finetune on; finetune on a URLB task (e.g. walker_run)")
     args.env_id = name
+    ignored = [f for f, where in SETTING_FLAGS.items()
+               if (where == "maze") != args.is_maze and getattr(args, f) != getattr(Args, f)]
+    if ignored:
+        flags = ", ".join(f"--{f.replace('_', '-')}" for f in ignored)
+        raise ValueError(f"{flags}: read only on {'URLB' if args.is_maze else 'the maze'}, not by this run on "
+                         f"{args.env_id}: drop {'it' if len(ignored) == 1 else 'them'}")
     snapshot = None
     if args.from_scratch:  # the control: nothing pretrained, no skills
         if args.mode != "finetune" or args.snapshot_path:

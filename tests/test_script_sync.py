@@ -23,7 +23,7 @@ SHARED = [
     "open_run_dir", "refuse_other_flags", "seed_everything", "LoopState", "checkpoint_if_due", "save_checkpoint",
     "restore_checkpoint", "save_snapshot", "load_snapshot", "load_pretrained", "atomic_save", "atomic_write_json",
     "RunLog", "write_config", "cpu_model", "cpu_info", "git_commit", "<main guard>", "SNAPSHOT_FORMAT",
-    "RUN_CONTROL_FLAGS", "LOG_EVERY", "by_setting",
+    "RUN_CONTROL_FLAGS", "SETTING_FLAGS", "LOG_EVERY", "by_setting",
 ]
 """top-level names (and Agent's methods) whose source must be identical in every script"""
 DIFF_BOUND = {"husd_ddpg": 117, "apt_ddpg": 185, "becl_ddpg": 190, "moss_ddpg": 170}

@@ -60,6 +60,10 @@ def refused(script, tmp_path, match, **kw):
      r"--from-scratch has no skills; drop --skill-type=onehot"),  # was trained as the control, the flag ignored
     ({"env_id": "walker_run", "mode": "finetune", "from_scratch": True, "skill_dim": 8},
      r"--from-scratch has no skills; drop --skill-dim=8"),
+    ({"eval_every_frames": 500, "capture_video": True},
+     r"--eval-every-frames, --capture-video: read only on URLB, not by this run on square_a: drop them"),
+    ({"env_id": "walker", "num_eval_trajectories": 3},
+     r"--num-eval-trajectories: read only on the maze, not by this run on walker: drop it"),
     ({"snapshot_frames": (500,)},
      r"--snapshot-frames is read only by URLB pretraining; maze pretraining writes one snapshot, at its end: drop"),
     ({"env_id": "walker_run", "mode": "finetune", "from_scratch": True, "snapshot_frames": (500,)},
