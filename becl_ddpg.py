@@ -47,10 +47,10 @@ RUN_CONTROL_FLAGS = {"resume", "checkpoint_every", "progress", "threads", "track
 ARCHITECTURE = ("hidden_dim", "skill_dim")
 """flags a finetuning run takes from its snapshot (the shapes of the networks)"""
 LOG_EVERY = 1000
+"""updates between two logs of the losses and rewards (their means over these updates)"""
 SETTING_FLAGS = {"eval_every_frames": "URLB", "num_eval_episodes": "URLB", "capture_video": "URLB",
                  "expert_table": "URLB", "num_eval_trajectories": "maze"}
 """flags read in one setting only: given away from their default in the other, they would be ignored"""
-"""updates between two logs of the losses and rewards (their means over these updates)"""
 DEFAULTS: dict[str, dict[str, int | float | str]] = {
     "num_train_frames": {"maze": 125_000, "URLB": 2_000_000, "finetuning": 100_000},  # maze: 2,500 episodes x 50
     "batch_size": {"maze": 128, "URLB": 1024},

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import copy
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -284,7 +284,7 @@ def reported(path: Path, repeat: bool) -> dict[str, Rescored]:
     both resets."""
     if not path.is_file():
         return {}
-    names = Rescored.__dataclass_fields__
+    names = {f.name for f in fields(Rescored)}
     rows = [Rescored(**{k: v for k, v in r.items() if k in names}) for r in json.loads(path.read_text())["runs"]]
     return {r.run: r for r in rows if r.reset_repeat is not None or not repeat}
 
