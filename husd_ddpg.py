@@ -1139,12 +1139,14 @@ class RunLog:
     def __init__(self, args: Args, run_dir: Path, device: torch.device, resumed_at: int | None):
         run_dir.mkdir(parents=True, exist_ok=True)  # the first write of the run, after every check
         config = write_config(args, run_dir, device, resumed_at)
-        self.track = args.track
-        if args.track:
+        self.wandb = None  # W&B with --track: each scalar is logged to it when it is logged here (not synced from
+        if args.track:  # the TensorBoard files, whose last events W&B's watcher can miss at the end of a run)
             import wandb
 
-            wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True, config=config,
-                       name=args.run_name, id=args.run_name, resume="allow", dir=str(run_dir))
+            wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, config=config, name=args.run_name,
+                       id=args.run_name, resume="allow", dir=str(run_dir))
+            wandb.define_metric("*", step_metric="global_step")  # W&B's x axis: the run's frame, as TensorBoard's
+            self.wandb = wandb
         from torch.utils.tensorboard import SummaryWriter
 
         # a resumed run's events replace those a killed process logged after the checkpoint
@@ -1173,12 +1175,16 @@ class RunLog:
 
     def scalar(self, tag: str, value: float, step: int) -> None:
         self.writer.add_scalar(tag, value, step)
+        if self.wandb is not None:
+            self.wandb.log({tag: value, "global_step": step})
         if tag != "charts/SPS":  # a timing, not a result
             self.scalars.setdefault(tag, {})[step] = float(np.float32(value))
 
     def eval_row(self, frame: int, ret: float, score: float) -> None:
         self.writer.add_scalar("eval/episode_reward", ret, frame)
         self.writer.add_scalar("eval/normalized_score", score, frame)
+        if self.wandb is not None:
+            self.wandb.log({"eval/episode_reward": ret, "eval/normalized_score": score, "global_step": frame})
         with self.eval_csv.open("a", newline="") as f:
             csv.writer(f).writerow([frame, f"{ret:.4f}", f"{score:.6f}"])
 
@@ -1192,10 +1198,8 @@ class RunLog:
     def close(self) -> None:
         self.write_scalars()
         self.writer.close()
-        if self.track:  # ends the W&B run with this one (a process may run several: tests, the bench, sweep's debug)
-            import wandb
-
-            wandb.finish()
+        if self.wandb is not None:  # ends the W&B run with this one (a process may run several: tests, the bench)
+            self.wandb.finish()
 
 
 def write_config(args: Args, run_dir: Path, device: torch.device, resumed_at: int | None) -> dict:
