@@ -345,10 +345,13 @@ def table_rows(lines: list[str], head: str) -> list[list[str]]:
 def test_urlb_reduced_score_table_is_the_reports(domain):
     """docs/urlb.md's table of final normalised returns on a domain: one row per method of the committed report of
     that domain, each cell the report's (curves.md's last row, aggregates.json's IQM and OG), and the seed count
-    report.md gives."""
+    report.md gives; the table is the `scores` kind of tools/docs_tables.py (rendered anew by its command)."""
     folder = ROOT / "results" / "urlb_reduced" / domain
     first = next(t for t in urlb_env.TASKS if t.startswith(f"{domain}_"))
-    head, *body = table_rows((ROOT / "docs" / "urlb.md").read_text().splitlines(), f"| method | seeds | {first} |")
+    lines = (ROOT / "docs" / "urlb.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(f"| method | seeds | {first} |"))
+    assert lines[start - 2].startswith(f"<!-- scores: results/urlb_reduced/{domain}/comparisons.json"), lines[start - 2]
+    head, *body = table_rows(lines, f"| method | seeds | {first} |")
     rows = [dict(zip(head, r, strict=True)) for r in body]
     paper = [r for r in rows if " in the paper" in r["method"]]
     rows = [r for r in rows if r not in paper]
@@ -510,9 +513,12 @@ MARKERS = {
                       ("verdicts", "results/maze/summary.json"), ("mmd_vs_mi", "results/maze/mmd_vs_mi.json")],
     "urlb.md": [("verdicts", "results/urlb_scratch/clamp/comparisons.json"),
                 ("verdicts", "results/urlb_scratch/walk_sets/comparisons.json"),
-                *[("verdicts", f"results/urlb_reduced/{d}comparisons.json")
-                  for d in ("walker/", "walker/", "quadruped/", "quadruped/", "", "walker/", "walker/", "quadruped/",
-                            "quadruped/", "", "jaco/")],
+                *[(k, f"results/urlb_reduced/{d}comparisons.json")
+                  for k, d in (("scores", "walker/"), ("verdicts", "walker/"), ("verdicts", "walker/"),
+                               ("verdicts", "quadruped/"), ("verdicts", "quadruped/"), ("verdicts", ""),
+                               ("verdicts", "walker/"), ("verdicts", "walker/"), ("scores", "quadruped/"),
+                               ("verdicts", "quadruped/"), ("verdicts", "quadruped/"), ("verdicts", ""),
+                               ("scores", "jaco/"), ("verdicts", "jaco/"))],
                 ("sweep", "results/skill_sweep/skill_sweep.json"),
                 ("sweep_repeat", "results/skill_sweep/repeat/skill_sweep.json"),
                 ("noise", "results/mmd_noise/noise.json"), ("noise", "results/mmd_noise/maze/noise.json"),

@@ -19,6 +19,8 @@ KINDS:
   name metrics (MAZE_METRICS, `final modes (of K)`, `seeds`, `minutes`); every metric cell is rewritten;
 - `mmd_vs_mi` (tools/maze_mmd.py's mmd_vs_mi.json): the correlation table's rows chosen by their `runs` cell (a
   group's name, or the name followed by a parenthesis), every other cell the report's;
+- `scores` (a comparisons.json of tools/urlb_report.py, with the aggregates.json beside it; `paper=EXP,EXP`: the
+  paper's rows of those methods): the whole table of final scores (urlb_report.score_table);
 - `noise` (tools/mmd_noise.py's summary of a noise.json), `shares` and `choices` (tools/urlb_mmd.py's pilot runs
   and the lambda rule's choices of an mmd_share.json), `sweep` and `sweep_repeat` (tools/skill_sweep.py's
   per-method tables of a skill_sweep.json): the whole table.
@@ -36,7 +38,8 @@ from pathlib import Path
 import tyro
 
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
-KINDS = ("verdicts", "maze_means", "maze_cells", "mmd_vs_mi", "noise", "shares", "choices", "sweep", "sweep_repeat")
+KINDS = ("verdicts", "maze_means", "maze_cells", "mmd_vs_mi", "scores", "noise", "shares", "choices", "sweep",
+         "sweep_repeat")
 MARKER = re.compile(rf"^<!-- ({'|'.join(KINDS)}): (\S+)((?: \w+=\S+)*) -->$")
 MAZE_METRICS = {"coverage": "coverage_all_0.5", "final-state acc.": "final_state_accuracy",
                 "trajectory acc.": "trajectory_accuracy", "I(final; z), nats": "mi_final_nats",
@@ -207,7 +210,7 @@ def mmd_vs_mi_rows(table: list[str], result: dict, where: str) -> list[str]:
 
 
 def renderers() -> dict[str, Callable[[Path, list[str], str, dict[str, str]], list[str]]]:
-    from tools import mmd_noise, skill_sweep, urlb_mmd
+    from tools import mmd_noise, skill_sweep, urlb_mmd, urlb_report
 
     def read(path):
         return json.loads(path.read_text())
@@ -220,6 +223,9 @@ def renderers() -> dict[str, Callable[[Path, list[str], str, dict[str, str]], li
             "maze_cells": lambda path, table, where, options: maze_cells_rows(
                 table, read(path)["aggregate"], options, where),
             "mmd_vs_mi": lambda path, table, where, options: mmd_vs_mi_rows(table, read(path), where),
+            "scores": lambda path, table, where, options: urlb_report.score_table(
+                read(path), read(path.with_name("aggregates.json")),
+                tuple(filter(None, options.get("paper", "").split(",")))),
             "noise": whole(lambda d: mmd_noise.summary_table(d["summary"])), "shares": whole(urlb_mmd.share_table),
             "choices": whole(urlb_mmd.choice_table), "sweep": whole(lambda d: skill_sweep.summary_table(d["summary"])),
             "sweep_repeat": whole(lambda d: skill_sweep.repeat_table(d["summary"]))}

@@ -502,6 +502,40 @@ def learning_curves(results: list[RunResult], kept: dict[str, list[int]], tasks:
     return out
 
 
+def final_scores(curves: dict) -> dict[str, dict[str, list]]:
+    """{method: {task: [mean, standard error (None with one seed), seeds]}} of the normalised return at the last
+    frame of each learning curve (curves.md's last row: the final evaluation every kept seed reached)."""
+    out: dict[str, dict[str, list]] = {}
+    for (m, t), (_, mean, se, n) in sorted(curves.items()):
+        out.setdefault(m, {})[t] = [float(mean[-1]), None if np.isnan(se[-1]) else float(se[-1]), n]
+    return out
+
+
+def score_table(comps: dict, aggs: dict, paper: tuple[str, ...] = ()) -> list[str]:
+    """The docs' table of a report's final scores (`comps` its comparisons.json, `aggs` its aggregates.json): per
+    method, highest IQM first, its seeds, each task's final normalised return (mean ± standard error over seeds, as
+    curves.md's last row), the IQM and OG with their intervals; then a row per method of `paper` (exp_names): the
+    paper's Table 4 means over the same expert scores and its Fig. 1 aggregates, which cover all 12 tasks."""
+    tasks, names = comps["tasks"], comps["display_names"]
+    lines = ["| method | seeds | " + " | ".join(tasks) + f" | IQM over the {len(tasks)} tasks [95% CI] | OG [95% CI] |",
+             "|" + "---|" * (len(tasks) + 4)]
+    for m in sorted(aggs, key=lambda m: (-aggs[m]["IQM"][0], names[m])):
+        finals = [comps["final"][m][t] for t in tasks]
+        cells = [f"{mean:.3f}" + ("" if se is None else f" ± {se:.3f}") for mean, se, _ in finals]
+        cells += [f"{aggs[m][k][0]:.3f} [{aggs[m][k][1]:.3f}, {aggs[m][k][2]:.3f}]" for k in ("IQM", "OG")]
+        lines.append(f"| {names[m]} | {', '.join(map(str, comps['seeds'][m]))} | " + " | ".join(cells) + " |")
+    for m in paper:
+        if m not in PAPER_AGGREGATES:
+            raise KeyError(f"{m!r} has no aggregates in the paper (those that have: {', '.join(PAPER_AGGREGATES)})")
+        ref = PAPER_TABLE4[m]
+        cells = ["?" if ref[t] is None else f"{ref[t][0] / urlb_env.expert_score(t, comps['expert_table']):.3f}"
+                 for t in tasks]
+        cells += [f"{PAPER_AGGREGATES[m][k]} (12 tasks)" for k in ("IQM", "OG")]
+        lines.append(f"| {DISPLAY_NAMES[m]} in the paper (Table 4 / expert score, 2M frames, 12 seeds) | | "
+                     + " | ".join(cells) + " |")
+    return lines
+
+
 # ---------------------------------------------------------------------------------------------
 # Tables and text of report.md
 # ---------------------------------------------------------------------------------------------
@@ -901,6 +935,7 @@ def comparisons_json(an: Analysis, a: Args, scope: str, mmd: tuple[dict, list[st
         **({"husd_estimators": {m: settings[m].estimator for m in husd}}
            if any(settings[m].estimator != PAPER_ESTIMATOR for m in husd) else {}),
         "clusters": {m: [[tasks[i] for i in blk] for blk in an.blocks[m]] for m in by_name(kept)},
+        "seeds": {m: kept[m] for m in by_name(kept)}, "final": final_scores(an.curves),
         "comparisons": an.comps, "paper": an.paper, **({"mmd_share": mmd[0]} if mmd and mmd[0]["runs"] else {}),
         **({"random_policy": an.random} if an.random else {})}
 
