@@ -655,3 +655,22 @@ def test_husd_lambda_100_seeds_and_shares_are_the_reports():
     assert f"HUSD (λ=100): seeds {seeds};" in " ".join((ROOT / "README.md").read_text().split())
     assert (f"MMD shares at the end of training are {shares} (seeds {seeds}, `quadruped/report.md`), beside the mean "
             f"normalised final score of each seed's finetuning runs ({scores})") in page
+
+
+def test_husd_hsic_seeds_and_shares_are_the_reports():
+    """docs/urlb.md's and README's HUSD (λ=1000, HSIC) on quadruped: the seeds the report keeps (report.md's count),
+    each seed's end-of-training MMD share and mean finetuning score (comparisons.json's mmd_share)."""
+    folder = ROOT / "results" / "urlb_reduced" / "quadruped"
+    saved = json.loads((folder / "comparisons.json").read_text())
+    rows = sorted((r for r in saved["mmd_share"]["runs"] if r["exp_name"] == "husd_ddpg_lam1000_hsic"
+                   and r.get("finetune_score") is not None), key=lambda r: r["seed"])
+    assert rows, "no HUSD (λ=1000, HSIC) run with its finetuning in the quadruped report"
+    seeds = and_list(str(r["seed"]) for r in rows)
+    assert f"| HUSD (λ=1000, HSIC) | {len(rows)} |" in (folder / "report.md").read_text()
+    page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    shares = and_list(f"{r['ratio']:.2f}" for r in rows)
+    scores = and_list(f"{r['finetune_score']:.3f}" for r in rows)
+    assert f"(`husd_ddpg_lam1000_hsic`), pretrained and finetuned on the four tasks: seeds {seeds}." in page
+    assert f"HUSD (λ=1000, HSIC): seeds {seeds};" in " ".join((ROOT / "README.md").read_text().split())
+    assert (f"MMD share at the end of pretraining (per seed, `quadruped/report.md`): {shares}; mean normalised final "
+            f"score of each seed's finetuning runs: {scores}.") in page
