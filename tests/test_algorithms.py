@@ -6,6 +6,7 @@ import dataclasses
 import json
 import math
 import os
+import time
 
 import numpy as np
 import pytest
@@ -170,8 +171,9 @@ def test_a_run_on_cuda_trains_and_writes_finite_weights(tmp_path):
 
 
 def wandb_history(run_file):
-    """{(tag, step): value} of the history records of an offline W&B run file (a LevelDB-style log of 32 KiB
-    blocks, 7-byte record headers, holding wandb_internal_pb2.Record messages), read without W&B's servers."""
+    """({(tag, step): value} of the history records, whether the run's exit record is there) of an offline W&B run
+    file (a LevelDB-style log of 32 KiB blocks, 7-byte record headers, holding wandb_internal_pb2.Record messages),
+    read without W&B's servers."""
     import struct
 
     from wandb.proto import wandb_internal_pb2
@@ -190,13 +192,15 @@ def wandb_history(run_file):
         if kind in (1, 4):
             records.append(parts)
     out = {}
+    kinds = set()
     for data in records:
         rec = wandb_internal_pb2.Record()
         rec.ParseFromString(data)
+        kinds.add(rec.WhichOneof("record_type"))
         if rec.WhichOneof("record_type") == "history":
             items = {it.key or "/".join(it.nested_key): json.loads(it.value_json) for it in rec.history.item}
             out.update({(k, items["global_step"]): v for k, v in items.items() if "/" in k})
-    return out
+    return out, "exit" in kinds
 
 
 @pytest.mark.slow
@@ -212,7 +216,13 @@ def test_track_writes_an_offline_wandb_run_with_the_logged_metrics(tmp_path, mon
     run("cic_ddpg", d, env_id="square_a", num_train_frames=2200, num_eval_trajectories=2, track=True)
     assert wandb.run is None  # finished with the run
     (run_file,) = d.glob("wandb/offline-run-*/run-square_a__cic_ddpg__1__pretrain.wandb")
-    history = wandb_history(run_file)
+    wandb.teardown()  # W&B's service process writes the file after finish() returns; its shutdown flushes it
+    deadline = time.monotonic() + 60
+    history, ended = wandb_history(run_file)
+    while not ended and time.monotonic() < deadline:  # on a loaded machine the last records may still be on the way
+        time.sleep(1)
+        history, ended = wandb_history(run_file)
+    assert ended, "the W&B run file has no exit record: the run was not ended"
     with (d / "scalars.csv").open() as f:
         logged = {(r["tag"], int(r["step"])): float(r["value"]) for r in csv.DictReader(f)}
     assert {tag for tag, _ in logged} >= {"charts/episodic_return", "losses/critic_loss", "losses/cpc_loss",
