@@ -639,18 +639,25 @@ def test_every_comparison_of_a_quoted_report_is_in_the_docs():
         assert not [c for c in comps if c not in names], f"{target}: comparisons in no docs table"
 
 
+def husd_row_cells(exp_name: str, display: str) -> tuple[str, str, str]:
+    """The seeds, end-of-training MMD shares and mean finetuning scores (as the docs list them: "0, 1 and 2") of a
+    HUSD row's quadruped runs with a finetuning score (comparisons.json's mmd_share), after checking the seed count
+    against report.md's."""
+    folder = ROOT / "results" / "urlb_reduced" / "quadruped"
+    saved = json.loads((folder / "comparisons.json").read_text())
+    rows = sorted((r for r in saved["mmd_share"]["runs"] if r["exp_name"] == exp_name
+                   and r.get("finetune_score") is not None), key=lambda r: r["seed"])
+    assert rows, f"no {display} run with its finetuning in the quadruped report"
+    assert f"| {display} | {len(rows)} |" in (folder / "report.md").read_text()
+    return (and_list(str(r["seed"]) for r in rows), and_list(f"{r['ratio']:.2f}" for r in rows),
+            and_list(f"{r['finetune_score']:.3f}" for r in rows))
+
+
 def test_husd_lambda_100_seeds_and_shares_are_the_reports():
     """docs/urlb.md's HUSD (λ=100) on quadruped: the seeds the report keeps (report.md's count), each seed's
     end-of-training MMD share and mean finetuning score (comparisons.json's mmd_share)."""
-    folder = ROOT / "results" / "urlb_reduced" / "quadruped"
-    saved = json.loads((folder / "comparisons.json").read_text())
-    rows = sorted((r for r in saved["mmd_share"]["runs"] if r["exp_name"] == "husd_ddpg_lam100"
-                   and r.get("finetune_score") is not None), key=lambda r: r["seed"])
-    seeds = and_list(str(r["seed"]) for r in rows)
-    assert f"| HUSD (λ=100) | {len(rows)} |" in (folder / "report.md").read_text()
+    seeds, shares, scores = husd_row_cells("husd_ddpg_lam100", "HUSD (λ=100)")
     page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
-    shares = and_list(f"{r['ratio']:.2f}" for r in rows)
-    scores = and_list(f"{r['finetune_score']:.3f}" for r in rows)
     assert f"HUSD at quadruped's own lambda, 100 (its pilot's choice, the paper's estimator), has seeds {seeds}" in page
     assert f"HUSD (λ=100): seeds {seeds};" in " ".join((ROOT / "README.md").read_text().split())
     assert (f"MMD shares at the end of training are {shares} (seeds {seeds}, `quadruped/report.md`), beside the mean "
@@ -660,16 +667,8 @@ def test_husd_lambda_100_seeds_and_shares_are_the_reports():
 def test_husd_hsic_seeds_and_shares_are_the_reports():
     """docs/urlb.md's and README's HUSD (λ=1000, HSIC) on quadruped: the seeds the report keeps (report.md's count),
     each seed's end-of-training MMD share and mean finetuning score (comparisons.json's mmd_share)."""
-    folder = ROOT / "results" / "urlb_reduced" / "quadruped"
-    saved = json.loads((folder / "comparisons.json").read_text())
-    rows = sorted((r for r in saved["mmd_share"]["runs"] if r["exp_name"] == "husd_ddpg_lam1000_hsic"
-                   and r.get("finetune_score") is not None), key=lambda r: r["seed"])
-    assert rows, "no HUSD (λ=1000, HSIC) run with its finetuning in the quadruped report"
-    seeds = and_list(str(r["seed"]) for r in rows)
-    assert f"| HUSD (λ=1000, HSIC) | {len(rows)} |" in (folder / "report.md").read_text()
+    seeds, shares, scores = husd_row_cells("husd_ddpg_lam1000_hsic", "HUSD (λ=1000, HSIC)")
     page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
-    shares = and_list(f"{r['ratio']:.2f}" for r in rows)
-    scores = and_list(f"{r['finetune_score']:.3f}" for r in rows)
     assert f"(`husd_ddpg_lam1000_hsic`), pretrained and finetuned on the four tasks: seeds {seeds}." in page
     assert f"HUSD (λ=1000, HSIC): seeds {seeds};" in " ".join((ROOT / "README.md").read_text().split())
     assert (f"MMD share at the end of pretraining (per seed, `quadruped/report.md`): {shares}; mean normalised final "

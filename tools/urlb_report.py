@@ -502,6 +502,16 @@ def learning_curves(results: list[RunResult], kept: dict[str, list[int]], tasks:
     return out
 
 
+def mean_se_cell(mean: float, se: float | None) -> str:
+    """`0.612 ± 0.304`; `0.844` without a standard error (one seed: None or nan)."""
+    return f"{mean:.3f}" + ("" if se is None or np.isnan(se) else f" ± {se:.3f}")
+
+
+def interval_cell(v: list[float]) -> str:
+    """A point and its interval, `0.723 [0.661, 0.820]`."""
+    return f"{v[0]:.3f} [{v[1]:.3f}, {v[2]:.3f}]"
+
+
 def final_scores(curves: dict) -> dict[str, dict[str, list]]:
     """{method: {task: [mean, standard error (None with one seed), seeds]}} of the normalised return at the last
     frame of each learning curve (curves.md's last row: the final evaluation every kept seed reached)."""
@@ -521,8 +531,7 @@ def score_table(comps: dict, aggs: dict, paper: tuple[str, ...] = ()) -> list[st
              "|" + "---|" * (len(tasks) + 4)]
     for m in sorted(aggs, key=lambda m: (-aggs[m]["IQM"][0], names[m])):
         finals = [comps["final"][m][t] for t in tasks]
-        cells = [f"{mean:.3f}" + ("" if se is None else f" ± {se:.3f}") for mean, se, _ in finals]
-        cells += [f"{aggs[m][k][0]:.3f} [{aggs[m][k][1]:.3f}, {aggs[m][k][2]:.3f}]" for k in ("IQM", "OG")]
+        cells = [mean_se_cell(mean, se) for mean, se, _ in finals] + [interval_cell(aggs[m][k]) for k in ("IQM", "OG")]
         lines.append(f"| {names[m]} | {', '.join(map(str, comps['seeds'][m]))} | " + " | ".join(cells) + " |")
     for m in paper:
         if m not in PAPER_AGGREGATES:
@@ -569,7 +578,7 @@ def aggregates_section(aggs: dict, kept: dict[str, list[int]], settings: HusdSet
              "| method | seeds | IQM | Mean | Median | OG (lower is better) | paper IQM | paper OG |",
              "|---|---|---|---|---|---|---|---|"]
     for m in by_iqm(aggs, settings):
-        cells = " | ".join(f"{aggs[m][k][0]:.3f} [{aggs[m][k][1]:.3f}, {aggs[m][k][2]:.3f}]" for k in METRICS)
+        cells = " | ".join(interval_cell(aggs[m][k]) for k in METRICS)
         ref = PAPER_AGGREGATES.get(paper_key(m), {})
         lines.append(f"| {display(m, settings)} | {len(kept[m])} | {cells} | {ref.get('IQM', '-')} | "
                      f"{ref.get('OG', '-')} |")
@@ -729,8 +738,7 @@ def curves_table(curves: dict, tasks: list[str], settings: HusdSettings) -> list
             for m in methods:
                 fr, mean, se, _ = curves[(m, t)]
                 i = np.flatnonzero(fr == f)
-                cells.append("" if not len(i) else f"{mean[i[0]]:.3f}" + ("" if np.isnan(se[i[0]]) else
-                                                                          f" ± {se[i[0]]:.3f}"))
+                cells.append("" if not len(i) else mean_se_cell(mean[i[0]], se[i[0]]))
             lines.append(f"| {f:,} | " + " | ".join(cells) + " |")
         lines.append("")
     return lines
