@@ -581,6 +581,11 @@ def test_the_quadruped_candidates_spread_is_the_files():
     assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
     assert all(low[k] == min(r[k] for r in rows.values()) for k in (step, spread))
     assert own[step] >= cic[step] and own[spread] >= cic[spread]  # "at least as far apart as CIC's on both"
+    hsic = rows["husd_ddpg_lam1000_hsic"]
+    page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    assert (f"those of HUSD (λ=1000, HSIC) (one seed: mean step {hsic[step]:.4f}, spread {hsic[spread]:.4f}) spread "
+            "the farthest of quadruped's methods from a reset") in page
+    assert hsic[spread] == max(r[spread] for r in rows.values())
 
 
 def test_the_docs_command_rewrites_a_stale_cell(tmp_path, capsys):
