@@ -184,6 +184,33 @@ def test_domain_reports_only_and_stale_all_task_files_removed(tmp_path):
     assert set(json.loads((out / "quadruped" / "aggregates.json").read_text())) == {"ddpg"}
 
 
+def test_no_domain_reports_writes_the_all_task_report_alone(tmp_path):
+    rng = np.random.default_rng(3)
+    tasks = ("walker_stand", "quadruped_stand", "jaco_reach_top_left")
+    for s in range(2):
+        for t in tasks:
+            run(tmp_path, "cic_ddpg", t, s, rng.uniform(0.3, 1))
+            run(tmp_path, "ddpg", t, s, rng.uniform(0.3, 1))
+    both = tmp_path / "both"
+    report(tmp_path, both)
+    out = tmp_path / "alone"
+    report(tmp_path, out, domain_reports=False)
+    assert not [p for p in out.iterdir() if p.is_dir()]  # no OUT/<domain>/
+    saved, full = (json.loads((d / "comparisons.json").read_text()) for d in (out, both))
+    assert saved["scope"] == "all" and saved["tasks"] == list(tasks)
+    assert saved["comparisons"] == full["comparisons"]  # the same all-task report as beside the domain reports
+    text = (out / "report.md").read_text()
+    assert "## Per domain" not in text and "--no-domain-reports" in text
+    # and none complete: the reason, without links to domain reports that were not written
+    lone = tmp_path / "lone"
+    run(lone, "cic_ddpg", "walker_stand", 0, 0.5)
+    run(lone, "ddpg", "jaco_reach_top_left", 0, 0.3)
+    report(lone, lone / "out", allow_missing=True, domain_reports=False)
+    text = (lone / "out" / "report.md").read_text()
+    assert "No report over all tasks" in text and "report.md)" not in text.replace("(runs.md)", "")
+    assert not [p for p in (lone / "out").iterdir() if p.is_dir()]
+
+
 def test_mmd_share_beside_the_finetuning_score(tmp_path):
     tasks = ("walker_stand", "walker_run")
     ratios, scores = [0.1, 0.5, 2.0, 4.0, 8.0], {}
