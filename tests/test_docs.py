@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 import urlb_env
-from tools import bench, maze_report, urlb_names, urlb_report, verdicts
+from tools import bench, docs_text, maze_report, urlb_names, urlb_report, verdicts
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -393,32 +393,6 @@ def test_urlb_extension_costs_are_the_runs_files():
     assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
 
 
-def quadruped_finetuning_text(runs: list[dict]) -> str:
-    """The finished quadruped finetuning runs of runs.json, as docs/urlb.md lists them: per method (report order),
-    its seeds and the tasks that have them ("CIC: seeds 0, 1 on quadruped_stand, quadruped_walk; seed 0 on
-    quadruped_run, quadruped_jump")."""
-    tasks = [t for t in urlb_report.urlb_env.TASKS if t.startswith("quadruped_")]
-    mine = [r for r in runs if r["stage"] == "finetune" and r["domain"] == "quadruped"]
-    parts = []
-    for m in urlb_names.by_name({r["exp_name"] for r in mine}):
-        seeds = {t: tuple(sorted(r["seed"] for r in mine if r["exp_name"] == m and r["env_id"] == t)) for t in tasks}
-        groups = sorted({s for s in seeds.values() if s}, key=lambda s: (-len(s), s))
-        text = []
-        for g in groups:
-            on = [t for t in tasks if seeds[t] == g]
-            where = "the four quadruped tasks" if len(on) == len(tasks) else ", ".join(on)
-            text.append(f"seed{'s' if len(g) > 1 else ''} {', '.join(map(str, g))} on {where}")
-        name = next(r["method"] for r in mine if r["exp_name"] == m)
-        parts.append(f"{name}: {'; '.join(text)}")
-    return ". ".join(parts)
-
-
-def test_quadruped_runs_are_listed_as_runs_json_has_them():
-    runs = json.loads((ROOT / "results" / "urlb_reduced" / "runs.json").read_text())["runs"]
-    want = f"The quadruped finetuning runs in the folder (`runs.md`): {quadruped_finetuning_text(runs)}."
-    assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split()), want
-
-
 WALK = ROOT / "results" / "urlb_reduced_walk"
 WALK_METHODS = ("cic_ddpg", "husd_ddpg", "apt_ddpg", "becl_ddpg", "moss_ddpg")
 """the methods whose walker_walk runs finetune from a second pretraining, in `results/urlb_reduced_walk/`"""
@@ -475,23 +449,6 @@ def test_walker_walk_second_pretrainings_are_the_committed_runs():
             assert cfg["snapshot_path"] == want, run
 
 
-def test_quadruped_cost_is_the_runs_files():
-    """docs/urlb.md's cost of quadruped (so far, and the full grid at the median minutes of its runs so far) is
-    computed from the committed runs.json."""
-    import statistics
-    runs = [r for r in json.loads((ROOT / "results" / "urlb_reduced" / "runs.json").read_text())["runs"]
-            if r["domain"] == "quadruped"]
-    pre = statistics.median(r["minutes"] for r in runs if r["stage"] == "pretrain")
-    fine = statistics.median(r["minutes"] for r in runs if r["stage"] == "finetune" and r["exp_name"] != "ddpg")
-    ctrl = statistics.median(r["minutes"] for r in runs if r["exp_name"] == "ddpg")
-    full = 12 * ctrl + 5 * (3 * pre + 12 * fine)
-    want = (f"The {len(runs)} quadruped runs so far took {sum(r['minutes'] for r in runs) / 60:.1f} hours of one core; "
-            f"at their median minutes (pretraining {pre:.0f}, finetuning {fine:.0f} for a pretrained method and "
-            f"{ctrl:.0f} for the control) the full quadruped grid, the control's 12 finetuning runs and each of the "
-            f"five methods' 3 pretrainings and 12 finetunings, takes about {full / 60:.0f} hours of one core")
-    assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split()), want
-
-
 def test_urlb_reduced_paper_order_table_is_the_reports():
     """docs/urlb.md's per-task order of the methods beside the paper's Table 4: each row is walker/report.md's
     ("Beside the paper's Table 4"), HUSD (λ=15) shown as HUSD."""
@@ -541,6 +498,23 @@ def test_generated_tables_in_the_docs_are_their_files_rendered(page):
     assert docs_tables.refresh(text) == text, f"{page.name}: a generated table differs; run python -m tools.docs_tables"
 
 
+RUNS, QUAD = "results/urlb_reduced/runs.json", "results/urlb_reduced/quadruped/comparisons.json"
+SWEEP, SWEEP_REPEAT = "results/skill_sweep/skill_sweep.json", "results/skill_sweep/repeat/skill_sweep.json"
+SPANS = {
+    "README.md": [("husd_row", QUAD)],
+    "urlb.md": [*[("husd_row", QUAD)] * 4, ("runs_list", RUNS), ("runs_cost", RUNS), *[("sweep", SWEEP)] * 2,
+                *[("sweep", SWEEP)] * 3, *[("sweep", SWEEP_REPEAT)] * 3],
+}
+"""the sentences of each page that tools/docs_text.py renders (kind, file), in order: none may be dropped"""
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_generated_sentences_are_their_files_rendered(page):
+    text = page.read_text()
+    assert [(k, f) for k, f, _ in docs_text.spans(text)] == SPANS.get(page.name, []), page.name
+    assert docs_text.refresh(text, page.name, ROOT) == text, f"{page.name}: stale; run python -m tools.docs_tables"
+
+
 def test_jaco_cost_is_the_runs_files():
     """docs/urlb.md's jaco minutes and the plan's total for the control and CIC come from the committed runs.json."""
     import statistics
@@ -555,18 +529,11 @@ def test_jaco_cost_is_the_runs_files():
     assert f"pretrainings) take about {plan / 60:.0f} hours of one core" in page
 
 
-def test_skill_sweep_counts_are_the_files():
-    """docs/urlb.md's count of runs whose choice survives a reset is skill_sweep.json's."""
-    runs = json.loads((ROOT / "results" / "skill_sweep" / "skill_sweep.json").read_text())["runs"]
-    same = sum(r["same"] for r in runs)
-    want = f"Of the {len(runs)} runs, the choice from a reset is the back-to-back choice in {same}"
-    page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
-    assert want in page
+def test_skill_sweep_repeat_runs_have_both_choices():
+    """The second reset's file, whose counts docs/urlb.md states (docs_text's `sweep` spans), has both choices of
+    every run."""
     again = json.loads((ROOT / "results" / "skill_sweep" / "repeat" / "skill_sweep.json").read_text())["runs"]
-    assert all("repeat_same" in r for r in again)
-    assert (f"Quadruped's {len(again)} runs scored from a second reset as well" in page
-            and f"choose the same candidate from both resets in {sum(r['repeat_same'] for r in again)} of "
-                f"{len(again)}" in page)
+    assert again and all("repeat_same" in r for r in again)
 
 
 def test_the_quadruped_candidates_spread_is_the_files():
@@ -579,13 +546,12 @@ def test_the_quadruped_candidates_spread_is_the_files():
     want = (f"On quadruped the candidates of HUSD (λ=1000) score closest together (mean step {low[step]:.4f}, spread "
             f"{low[spread]:.4f}; CIC {cic[step]:.4f} and {cic[spread]:.4f}; HUSD (λ=100) {own[step]:.4f} and "
             f"{own[spread]:.4f})")
-    assert want in " ".join((ROOT / "docs" / "urlb.md").read_text().split())
+    page = docs_text.plain((ROOT / "docs" / "urlb.md").read_text())
+    assert want in page
     assert all(low[k] == min(r[k] for r in rows.values()) for k in (step, spread))
     assert own[step] >= cic[step] and own[spread] >= cic[spread]  # "at least as far apart as CIC's on both"
-    hsic = rows["husd_ddpg_lam1000_hsic"]
-    page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
-    assert (f"those of HUSD (λ=1000, HSIC) (one seed: mean step {hsic[step]:.4f}, spread {hsic[spread]:.4f}) spread "
-            "the farthest of quadruped's methods from a reset") in page
+    hsic = rows["husd_ddpg_lam1000_hsic"]  # its numbers: docs_text's `sweep` spans
+    assert "spread the farthest of quadruped's methods from a reset" in page
     assert hsic[spread] == max(r[spread] for r in rows.values())
 
 
@@ -674,8 +640,9 @@ def test_husd_hsic_seeds_and_shares_are_the_reports():
     """docs/urlb.md's and README's HUSD (λ=1000, HSIC) on quadruped: the seeds the report keeps (report.md's count),
     each seed's end-of-training MMD share and mean finetuning score (comparisons.json's mmd_share)."""
     seeds, shares, scores = husd_row_cells("husd_ddpg_lam1000_hsic", "HUSD (λ=1000, HSIC)")
-    page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
-    assert f"(`husd_ddpg_lam1000_hsic`), pretrained and finetuned on the four tasks: seeds {seeds}." in page
-    assert f"HUSD (λ=1000, HSIC): seeds {seeds};" in " ".join((ROOT / "README.md").read_text().split())
+    page = docs_text.plain((ROOT / "docs" / "urlb.md").read_text())
+    assert "(`husd_ddpg_lam1000_hsic`), pretrained and finetuned on the four tasks: " in page
+    assert f" ({seeds})." in page
+    assert f"HUSD (λ=1000, HSIC): seeds {seeds};" in docs_text.plain((ROOT / "README.md").read_text())
     assert (f"MMD share at the end of pretraining (per seed, `quadruped/report.md`): {shares}; mean normalised final "
             f"score of each seed's finetuning runs: {scores}.") in page

@@ -24,6 +24,9 @@ KINDS:
 - `noise` (tools/mmd_noise.py's summary of a noise.json), `shares` and `choices` (tools/urlb_mmd.py's pilot runs
   and the lambda rule's choices of an mmd_share.json), `sweep` and `sweep_repeat` (tools/skill_sweep.py's
   per-method tables of a skill_sweep.json): the whole table.
+
+The sentences that state what committed files hold sit between `<!-- text: KIND FILE OPTIONS -->` and
+`<!-- /text -->` inside a paragraph; tools/docs_text.py renders them.
 """
 
 from __future__ import annotations
@@ -36,6 +39,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import tyro
+
+from tools import docs_text
 
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
 KINDS = ("verdicts", "maze_means", "maze_cells", "mmd_vs_mi", "scores", "noise", "shares", "choices", "sweep",
@@ -249,12 +254,12 @@ def tables(text: str) -> list[tuple[str, str, int, int, dict[str, str]]]:
 
 
 def refresh(text: str, page: str = "page", root: Path = ROOT) -> str:
-    """The page with every generated table rendered anew from its file."""
+    """The page with every generated table and sentence (tools/docs_text.py) rendered anew from its file."""
     lines = text.splitlines()
     render = renderers()
     for kind, target, start, end, options in reversed(tables(text)):
         lines[start:end] = render[kind](root / target, lines[start:end], f"{page}, {target}", options)
-    return "\n".join(lines) + ("\n" if text.endswith("\n") else "")
+    return docs_text.refresh("\n".join(lines) + ("\n" if text.endswith("\n") else ""), page, root)
 
 
 # ---------------------------------------------------------------------------------------------
