@@ -502,7 +502,8 @@ RUNS, QUAD = "results/urlb_reduced/runs.json", "results/urlb_reduced/quadruped/c
 SWEEP, SWEEP_REPEAT = "results/skill_sweep/skill_sweep.json", "results/skill_sweep/repeat/skill_sweep.json"
 SPANS = {
     "README.md": [("husd_row", QUAD)],
-    "urlb.md": [*[("husd_row", QUAD)] * 4, ("runs_list", RUNS), ("runs_cost", RUNS), *[("sweep", SWEEP)] * 2,
+    "urlb.md": [*[("husd_row", QUAD)] * 4, ("runs_list", RUNS), ("runs_cost", RUNS), ("runs_cost", RUNS),
+                *[("seeds", "results/urlb_reduced/jaco/comparisons.json")] * 2, *[("sweep", SWEEP)] * 2,
                 *[("sweep", SWEEP)] * 3, *[("sweep", SWEEP_REPEAT)] * 3],
 }
 """the sentences of each page that tools/docs_text.py renders (kind, file), in order: none may be dropped"""
@@ -513,20 +514,6 @@ def test_generated_sentences_are_their_files_rendered(page):
     text = page.read_text()
     assert [(k, f) for k, f, _ in docs_text.spans(text)] == SPANS.get(page.name, []), page.name
     assert docs_text.refresh(text, page.name, ROOT) == text, f"{page.name}: stale; run python -m tools.docs_tables"
-
-
-def test_jaco_cost_is_the_runs_files():
-    """docs/urlb.md's jaco minutes and the plan's total for the control and CIC come from the committed runs.json."""
-    import statistics
-    runs = [r for r in json.loads((ROOT / "results" / "urlb_reduced" / "runs.json").read_text())["runs"]
-            if r["domain"] == "jaco"]
-    ctrl = [r["minutes"] for r in runs if r["exp_name"] == "ddpg"]
-    pre = [r["minutes"] for r in runs if r["stage"] == "pretrain" and r["exp_name"] == "cic_ddpg"]
-    plan = 24 * statistics.median(ctrl) + 3 * statistics.median(pre)
-    page = " ".join((ROOT / "docs" / "urlb.md").read_text().split())
-    assert (f"took {round(min(ctrl))}-{round(max(ctrl))} minutes a run and CIC's seed-0 pretraining "
-            f"{round(pre[0])} minutes" in page)
-    assert f"pretrainings) take about {plan / 60:.0f} hours of one core" in page
 
 
 def test_skill_sweep_repeat_runs_have_both_choices():

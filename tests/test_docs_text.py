@@ -84,6 +84,13 @@ def test_sweep_counts_and_a_method_s_cells():
         docs_text.sweep(result, "step", "walker", "b")
 
 
+def test_seeds_are_the_report_s_kept_seeds():
+    c = {"seeds": {"ddpg": [0, 1, 2], "cic_ddpg": [1]}}
+    assert docs_text.seeds(c, "ddpg") == "0, 1 and 2" and docs_text.seeds(c, "cic_ddpg", "count") == "one seed"
+    with pytest.raises(KeyError, match="keeps no seed of apt_ddpg; it has ddpg, cic_ddpg"):
+        docs_text.seeds(c, "apt_ddpg")
+
+
 def test_refresh_rewrites_each_span_and_keeps_the_rest(tmp_path):
     (tmp_path / "c.json").write_text(json.dumps(comparisons()))
     page = ("Seeds <!-- text: husd_row c.json exp=husd_ddpg_x show=seeds -->9<!-- /text --> (stale), shares\n"

@@ -11,6 +11,8 @@ GitHub shows neither marker). KINDS, each a function of FILE (relative to the re
 - `husd_row` (a domain report's comparisons.json, `exp=`, `show=seeds|shares|scores|count`): a HUSD row's
   pretraining seeds with a finetuning score, their end-of-training MMD shares or mean finetuning scores
   ("0, 1 and 2"; `count`: "one seed", "three seeds");
+- `seeds` (a report's comparisons.json, `exp=`, `show=list|count`): the seeds the report keeps of a method ("0, 1
+  and 2"; `count`: "three seeds");
 - `sweep` (tools/skill_sweep.py's skill_sweep.json, `show=runs|same|repeat_same`, or `domain=` and `method=` with
   `show=step|spread|seeds`): the number of scored runs, of those whose reset choice is the back-to-back choice, of
   those that choose alike from two resets; or a method's mean step and spread, or its seeds in words.
@@ -27,7 +29,7 @@ from pathlib import Path
 import urlb_env
 from tools import urlb_names
 
-SPAN = re.compile(r"<!-- text: (\w+) (\S+)((?: \w+=\S+)*) -->(.*?)<!-- /text -->", re.DOTALL)
+SPAN = re.compile(r"<!-- text: ([a-z_]+) (\S+)((?: \w+=\S+)*) -->(.*?)<!-- /text -->", re.DOTALL)
 COUNT_WORDS = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five", 6: "six", 7: "seven", 8: "eight", 9: "nine",
                10: "ten", 11: "eleven", 12: "twelve"}
 
@@ -102,6 +104,16 @@ def husd_row(comparisons: dict, exp: str, show: str) -> str:
     return and_list(map(cells[show], rows))
 
 
+def seeds(comparisons: dict, exp: str, show: str = "list") -> str:
+    """The seeds a report keeps of a method (comparisons.json's `seeds`), listed or counted in words."""
+    kept = comparisons.get("seeds", {}).get(exp)
+    if not kept:
+        raise KeyError(f"the report keeps no seed of {exp}; it has {', '.join(comparisons.get('seeds', {})) or 'none'}")
+    if show not in ("list", "count"):
+        raise KeyError(f"seeds show={show!r}; allowed: list, count")
+    return and_list(map(str, kept)) if show == "list" else counted(len(kept), "seed")
+
+
 def sweep(result: dict, show: str, domain: str = "", method: str = "") -> str:
     """skill_sweep.json's run counts, or one method's mean step, spread or seeds ("one seed")."""
     runs = result["runs"]
@@ -123,7 +135,7 @@ def sweep(result: dict, show: str, domain: str = "", method: str = "") -> str:
 
 
 RENDER: dict[str, Callable[..., str]] = {"runs_list": runs_list, "runs_cost": runs_cost, "husd_row": husd_row,
-                                          "sweep": sweep}
+                                          "seeds": seeds, "sweep": sweep}
 
 
 def plain(text: str) -> str:
