@@ -471,7 +471,8 @@ MARKERS = {
     "urlb.md": [("verdicts", "results/urlb_scratch/clamp/comparisons.json"),
                 ("verdicts", "results/urlb_scratch/walk_sets/comparisons.json"),
                 *[(k, f"results/urlb_reduced/{d}comparisons.json")
-                  for k, d in (("scores", "walker/"), ("verdicts", "walker/"), ("verdicts", "walker/"),
+                  for k, d in (("scores", "walker/"), ("verdicts", "walker/"), ("verdicts", "quadruped/"),
+                               ("verdicts", ""), ("verdicts", "walker/"), ("verdicts", "walker/"),
                                ("verdicts", "quadruped/"), ("verdicts", "quadruped/"), ("verdicts", ""),
                                ("verdicts", "walker/"), ("verdicts", "walker/"), ("scores", "quadruped/"),
                                ("verdicts", "quadruped/"), ("verdicts", "quadruped/"), ("verdicts", ""),
