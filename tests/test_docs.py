@@ -449,16 +449,6 @@ def test_walker_walk_second_pretrainings_are_the_committed_runs():
             assert cfg["snapshot_path"] == want, run
 
 
-def test_urlb_reduced_paper_order_table_is_the_reports():
-    """docs/urlb.md's per-task order of the methods beside the paper's Table 4: each row is walker/report.md's
-    ("Beside the paper's Table 4"), HUSD (λ=15) shown as HUSD."""
-    report = (ROOT / "results" / "urlb_reduced" / "walker" / "report.md").read_text().replace("HUSD (λ=15)", "HUSD")
-    want = table_rows(report.splitlines(), "| task | here | the paper | pairs in the same order |")[1:]
-    got = table_rows((ROOT / "docs" / "urlb.md").read_text().splitlines(),
-                     "| task | here | the paper's Table 4 | pairs in the same order |")[1:]
-    assert got == want
-
-
 # every generated table of the pages: (kind, file) in page order; deleting a marker, or its table, fails here
 MARKERS = {
     "README.md": [("maze_means", "results/maze/summary.json"),
@@ -474,8 +464,9 @@ MARKERS = {
                   for k, d in (("scores", "walker/"), ("verdicts", "walker/"), ("verdicts", "quadruped/"),
                                ("verdicts", ""), ("verdicts", "walker/"), ("verdicts", "walker/"),
                                ("verdicts", "quadruped/"), ("verdicts", "quadruped/"), ("verdicts", ""),
-                               ("verdicts", "walker/"), ("verdicts", "walker/"), ("scores", "quadruped/"),
-                               ("verdicts", "quadruped/"), ("verdicts", "quadruped/"), ("verdicts", ""),
+                               ("verdicts", "walker/"), ("verdicts", "walker/"), ("order", "walker/"),
+                               ("scores", "quadruped/"), ("verdicts", "quadruped/"), ("verdicts", "quadruped/"),
+                               ("verdicts", ""), ("order", "quadruped/"), ("order_focus", "quadruped/"),
                                ("scores", "jaco/"), ("verdicts", "jaco/"), ("scores", "all_tasks/"),
                                ("verdicts", "all_tasks/"))],
                 ("sweep", "results/skill_sweep/skill_sweep.json"),

@@ -21,6 +21,9 @@ KINDS:
   group's name, or the name followed by a parenthesis), every other cell the report's;
 - `scores` (a comparisons.json of tools/urlb_report.py, with the aggregates.json beside it; `paper=EXP,EXP`: the
   paper's rows of those methods): the whole table of final scores (urlb_report.score_table);
+- `order` and `order_focus` (a comparisons.json of tools/urlb_report.py): the report's tables beside the paper's
+  Table 4, the methods' order per task (urlb_report.paper_order_table) and every HUSD setting against each of the
+  paper's methods per task (urlb_report.paper_focus_table);
 - `noise` (tools/mmd_noise.py's summary of a noise.json), `shares` and `choices` (tools/urlb_mmd.py's pilot runs
   and the lambda rule's choices of an mmd_share.json), `sweep` and `sweep_repeat` (tools/skill_sweep.py's
   per-method tables of a skill_sweep.json): the whole table.
@@ -43,8 +46,8 @@ import tyro
 from tools import docs_text
 
 ROOT = Path(__file__).resolve().parent.parent  # the repository root (this file is in tools/)
-KINDS = ("verdicts", "maze_means", "maze_cells", "mmd_vs_mi", "scores", "noise", "shares", "choices", "sweep",
-         "sweep_repeat")
+KINDS = ("verdicts", "maze_means", "maze_cells", "mmd_vs_mi", "scores", "order", "order_focus", "noise", "shares",
+         "choices", "sweep", "sweep_repeat")
 MARKER = re.compile(rf"^<!-- ({'|'.join(KINDS)}): (\S+)((?: \w+=\S+)*) -->$")
 MAZE_METRICS = {"coverage": "coverage_all_0.5", "final-state acc.": "final_state_accuracy",
                 "trajectory acc.": "trajectory_accuracy", "I(final; z), nats": "mi_final_nats",
@@ -231,6 +234,8 @@ def renderers() -> dict[str, Callable[[Path, list[str], str, dict[str, str]], li
             "scores": lambda path, table, where, options: urlb_report.score_table(
                 read(path), read(path.with_name("aggregates.json")),
                 tuple(filter(None, options.get("paper", "").split(",")))),
+            "order": whole(lambda d: urlb_report.paper_order_table(d["paper"], d["display_names"].get)),
+            "order_focus": whole(lambda d: urlb_report.paper_focus_table(d["paper"], d["display_names"].get)),
             "noise": whole(lambda d: mmd_noise.summary_table(d["summary"])), "shares": whole(urlb_mmd.share_table),
             "choices": whole(urlb_mmd.choice_table), "sweep": whole(lambda d: skill_sweep.summary_table(d["summary"])),
             "sweep_repeat": whole(lambda d: skill_sweep.repeat_table(d["summary"]))}

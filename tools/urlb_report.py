@@ -51,6 +51,7 @@ import json
 import math
 import sys
 import textwrap
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from types import MappingProxyType
@@ -705,27 +706,43 @@ def comparisons_section(comps: list[dict], tasks: list[str], kept: dict[str, lis
     return [*lines, ""]
 
 
-def paper_section(paper: dict[str, dict], settings: HusdSettings) -> list[str]:
+def paper_order_table(paper: dict[str, dict], name: Callable[[str], str]) -> list[str]:
+    """Per task with more than one of the paper's methods here: their order here and in the paper's Table 4 and how
+    many pairs the two order alike (comparisons.json's `paper`; `name` gives a method's display name); [] if none."""
     rows = {t: v for t, v in paper.items() if len(v["paper"]) > 1}
     if not rows:
+        return []
+    lines = ["| task | here | the paper | pairs in the same order |", "|---|---|---|---|"]
+    for t, v in rows.items():
+        ours = ", ".join(f"{name(m)} {x:.3f}" for m, x in v["ours"])
+        theirs = ", ".join(f"{paper_name(m)} {x:.3f}" for m, x in v["paper"])
+        lines.append(f"| {t} | {ours} | {theirs} | {v['pairs_same_order'][0]} of {v['pairs_same_order'][1]} |")
+    return lines
+
+
+def paper_focus_table(paper: dict[str, dict], name: Callable[[str], str]) -> list[str]:
+    """Per task, every HUSD setting here against each method the paper also has: the difference of the normalised
+    means ± its standard error here and in the paper, and whether the two order the pair alike; [] if none."""
+    focus = [(t, f) for t, v in paper.items() if len(v["paper"]) > 1 for f in v["focus"] if f["paper"] is not None]
+    if not focus:
+        return []
+    return ["| task | comparison | here | the paper | order |", "|---|---|---|---|---|",
+            *[f"| {t} | {name(f['a'])} vs {name(f['b'])} | {difference_cell(*f['ours'])} | "
+              f"{f['paper'][0]:+.3f} ± {f['paper'][1]:.3f} | {f['order']} |" for t, f in focus]]
+
+
+def paper_section(paper: dict[str, dict], settings: HusdSettings) -> list[str]:
+    order = paper_order_table(paper, lambda m: display(m, settings))
+    if not order:
         return []
     lines = ["## Beside the paper's Table 4, per task", "",
              "Mean final score / expert score (the same expert scores for both), highest first, over the methods "
              "that both have; the paper's are 2M pretraining frames and 12 seeds. 'Pairs in the same order': of "
-             "the pairs of these methods, how many the two order alike.", "",
-             "| task | here | the paper | pairs in the same order |", "|---|---|---|---|"]
-    for t, v in rows.items():
-        ours = ", ".join(f"{display(m, settings)} {x:.3f}" for m, x in v["ours"])
-        theirs = ", ".join(f"{paper_name(m)} {x:.3f}" for m, x in v["paper"])
-        lines.append(f"| {t} | {ours} | {theirs} | {v['pairs_same_order'][0]} of {v['pairs_same_order'][1]} |")
-    focus = [(t, f) for t, v in rows.items() for f in v["focus"] if f["paper"] is not None]
+             "the pairs of these methods, how many the two order alike.", "", *order]
+    focus = paper_focus_table(paper, lambda m: display(m, settings))
     if focus:
         lines += ["", "HUSD against each method, difference of the normalised means ± its standard error, here and in "
-                  "the paper (every HUSD setting here against the paper's HUSD):", "",
-                  "| task | comparison | here | the paper | order |", "|---|---|---|---|---|"]
-        lines += [f"| {t} | {display(f['a'], settings)} vs {display(f['b'], settings)} | "
-                  f"{difference_cell(*f['ours'])} | {f['paper'][0]:+.3f} ± {f['paper'][1]:.3f} | {f['order']} |"
-                  for t, f in focus]
+                  "the paper (every HUSD setting here against the paper's HUSD):", "", *focus]
     return [*lines, ""]
 
 
