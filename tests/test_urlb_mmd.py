@@ -3,7 +3,6 @@ copy of TensorBoard events into scalars.csv, and tools/sweep.py's --exp-name-suf
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 import subprocess
@@ -14,7 +13,6 @@ import numpy as np
 import pytest
 import torch
 
-import urlb_env
 from tools import sweep, urlb_mmd
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -183,7 +181,7 @@ def test_the_rule_is_applied_per_domain_and_estimator_and_reads_a_longer_run_at_
     assert at_10k["walker"] == at_end["walker"]  # shorter runs are read at their end
 
 
-def test_husd_takes_the_pilots_lambda_per_domain_and_estimator_and_15_on_the_maze():
+def test_husd_takes_the_pilots_lambda_per_domain_and_estimator_and_15_on_the_maze(monkeypatch):
     import json as json_
     from pathlib import Path
 
@@ -197,14 +195,18 @@ def test_husd_takes_the_pilots_lambda_per_domain_and_estimator_and_15_on_the_maz
         got, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id=domain, hidden_dim=32, batch_size=64,
                                                   mmd_estimator=estimator))
         assert got.mmd_lambda == lam, (domain, estimator)
-    for domain, estimator in itertools.product(urlb_env.DOMAINS, ("incomplete", "hsic")):  # the rest: an error
-        if (domain, estimator) in chosen:
-            continue
-        args = husd_ddpg.Args(env_id=domain, hidden_dim=32, batch_size=64, mmd_estimator=estimator)
-        with pytest.raises(ValueError, match=f"--mmd-estimator {estimator} has no piloted lambda on {domain} "
-                                             r"\(piloted: [a-z, ]+\); pass --mmd-lambda"):
-            husd_ddpg.resolve(args)
-    assert ("jaco", "hsic") not in chosen  # so that the loop above checks the error at least once
+    # a domain and estimator without a pilot: an error naming the piloted domains (one entry taken out of the table)
+    missing = sorted(chosen)[0]
+    monkeypatch.delitem(husd_ddpg.URLB_LAMBDA, missing)
+    others = sorted({d for d, e in chosen if e == missing[1] and (d, e) != missing})
+    args = husd_ddpg.Args(env_id=missing[0], hidden_dim=32, batch_size=64, mmd_estimator=missing[1])
+    with pytest.raises(ValueError, match=f"^--mmd-estimator {missing[1]} has no piloted lambda on {missing[0]} "
+                                         rf"\(piloted: {', '.join(others)}\); pass --mmd-lambda$"):
+        husd_ddpg.resolve(args)
+    given, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id=missing[0], hidden_dim=32, batch_size=64,
+                                                mmd_estimator=missing[1], mmd_lambda=15.0))
+    assert given.mmd_lambda == 15.0  # --mmd-lambda given: no pilot needed
+    monkeypatch.undo()
     maze, _ = husd_ddpg.resolve(husd_ddpg.Args(hidden_dim=32, batch_size=64))
     assert maze.mmd_lambda == 15.0
     given, _ = husd_ddpg.resolve(husd_ddpg.Args(env_id="walker", hidden_dim=32, batch_size=64, mmd_lambda=15.0))
