@@ -530,8 +530,8 @@ def test_the_quadruped_candidates_spread_is_the_files():
     assert all(low[k] == min(r[k] for r in rows.values()) for k in (step, spread))
     assert own[step] >= cic[step] and own[spread] >= cic[spread]  # "at least as far apart as CIC's on both"
     hsic = rows["husd_ddpg_lam1000_hsic"]  # its numbers: docs_text's `sweep` spans
-    assert "spread the farthest of quadruped's methods from a reset" in page
-    assert hsic[spread] == max(r[spread] for r in rows.values())
+    assert "score closer together back to back than CIC's and farther apart than CIC's from a reset" in page
+    assert hsic[step] < cic[step] and hsic[spread] > cic[spread]
 
 
 def test_the_docs_command_rewrites_a_stale_cell(tmp_path, capsys):
