@@ -865,12 +865,10 @@ def replay_capacity(args: Args) -> int:
     return min(args.buffer_size, args.num_train_frames + args.num_train_frames // 10 + 10)
 
 
-URLB_LAMBDA: dict[tuple[str, str], float] = {
-    ("walker", "incomplete"): 1000.0,
-    ("quadruped", "incomplete"): 100.0,
-    ("jaco", "incomplete"): 100.0,
-    ("walker", "hsic"): 1000.0,
-    ("quadruped", "hsic"): 1000.0,
+URLB_LAMBDA: dict[tuple[str, str], float] = {  # one line a domain
+    ("walker", "incomplete"): 1000.0, ("walker", "hsic"): 1000.0,
+    ("quadruped", "incomplete"): 100.0, ("quadruped", "hsic"): 1000.0,
+    ("jaco", "incomplete"): 100.0, ("jaco", "hsic"): 1000.0,
 }
 """HUSD's URLB lambda per (domain, --mmd-estimator): the rule's choice from each domain's pilot
 (results/urlb_pilot/mmd_share.json, "choices"; tests/test_urlb_mmd.py ties the two). A domain and estimator
