@@ -100,6 +100,32 @@ def test_ledger_on_constructed_reports(tmp_path, verdict, want):
     assert row.cluster == want and row.borderline == ("yes" if verdict == "ahead" else "no")
 
 
+def test_a_combined_row_reads_each_domain_s_own_runs(tmp_path):
+    """A --combine row (no folder of its own): its label lists each domain's lambda from that domain's runs, and its
+    seeds are those finetuned on every task of both domains (walker: 0, 1; quadruped: 1, 2 -> seed 1)."""
+    rel = Path("results/r/comparisons.json")
+    side = {"verdict": "ahead", "tail": {"borderline": False, "on_ties": False}}
+    comp = {"name": "rule vs CIC", "a": "husd_ddpg_rule", "b": "cic_ddpg", "final": side, "per_task": {}}
+    (tmp_path / rel.parent).mkdir(parents=True)
+    (tmp_path / rel).write_text(json.dumps({
+        "tasks": ["walker_stand", "quadruped_walk"], "runs": ["results/r"], "comparisons": [comp],
+        "combined": {"husd_ddpg_rule": {"walker": "husd_ddpg_lam1000", "quadruped": "husd_ddpg_lam100"}}}))
+    for domain, exp, lam, task, seeds in (("walker", "husd_ddpg_lam1000", 1000.0, "walker_stand", (0, 1)),
+                                          ("quadruped", "husd_ddpg_lam100", 100.0, "quadruped_walk", (1, 2))):
+        for seed in (0, 1, 2):
+            cfg = tmp_path / f"results/r/pretrain/{domain}/{exp}/seed{seed}/config.json"
+            cfg.parent.mkdir(parents=True)
+            cfg.write_text(json.dumps({"mmd_lambda": lam, "hidden_dim": 64, "num_train_frames": 30000}))
+        for seed in seeds:
+            done = tmp_path / f"results/r/finetune/{task}/{exp}/seed{seed}/done.json"
+            done.parent.mkdir(parents=True)
+            done.write_text("{}")
+    (row,) = ledger.ledger(tmp_path, (ledger.Claim("HUSD above CIC", "Table 4", str(rel), ("rule vs CIC",)),))
+    assert row.verdict == "supported"
+    assert row.husd == "HUSD (λ: walker 1000, quadruped 100), incomplete U-statistic"
+    assert row.scale == "walker + quadruped (2 tasks), width 64, 30k pretraining frames, 1 seed"
+
+
 def test_a_claim_with_no_report_is_not_yet_tested(tmp_path):
     claim = ledger.Claim("pixels", "Sec. 5", "results/none.json", ("x",))
     (row,) = ledger.ledger(tmp_path, (claim,))
@@ -125,7 +151,8 @@ def test_every_tested_row_names_its_husd_row_and_every_claim_has_a_place():
         assert r.claim.where
         if r.verdict != ledger.UNTESTED:
             assert r.evidence and (ROOT / r.evidence).is_file()
-            assert re.search(r"λ=[\d, ]+\), (incomplete|HSIC) U-statistic", r.husd) or "no λ" in r.husd, r.husd
+            assert (re.search(r"λ(=[\d, ]+|: (\w+ \d+, )+\w+ \d+)\), (incomplete|HSIC) U-statistic", r.husd)
+                    or "no λ" in r.husd), r.husd
             assert r.scale
     untested = {r.claim.untested for r in rows if r.verdict == ledger.UNTESTED}
     assert any("jaco" in u for u in untested) and any("pixels" in u for u in untested)

@@ -342,12 +342,16 @@ def test_committed_study_verdicts_do_not_hang_on_the_bootstrap_seed(report):
     """The reduced study's verdicts are the same for bootstrap seeds 0-4, on both scores; and the committed
     comparisons.json is what the code computes from the committed runs."""
     saved = json.loads((report / "comparisons.json").read_text())
+    combine = tuple(f"{name}=" + ",".join(f"{d}:{e}" for d, e in parts.items())  # its --combine rows
+                    for name, parts in saved.get("combined", {}).items())
     results, _, settings = urlb_report.collect_all(urlb_report.Args(  # its --runs, and the tasks it covers (--tasks)
-        runs=tuple(str(STUDY.parents[1] / root) for root in saved["runs"]), tasks=tuple(saved["tasks"])))
+        runs=tuple(str(STUDY.parents[1] / root) for root in saved["runs"]), tasks=tuple(saved["tasks"]),
+        combine=combine))
+    results += urlb_report.combined_runs(results, urlb_report.parse_combine(combine))
     finals, kept, tasks, _ = urlb_report.build_matrices(results, saved["expert_table"], True)
     assert tasks == saved["tasks"]
     lasts = urlb_report.score_matrices(results, kept, tasks, saved["expert_table"], urlb_report.last_mean_score)
-    pairs = urlb_report.comparison_pairs(kept)
+    pairs = urlb_report.distinct_pairs(results, kept)
     blocks = urlb_report.snapshot_blocks(results, kept, tasks)
     assert saved["clusters"] == {m: [[tasks[i] for i in b] for b in blocks[m]] for m in urlb_names.by_name(kept)}
     assert [(c["a"], c["b"]) for c in saved["comparisons"]] == pairs

@@ -90,7 +90,7 @@ def test_one_exp_name_at_two_lambdas_in_two_folders_is_refused_unless_labelled(t
         run(tmp_path / "a", "husd_ddpg", "walker_stand", s, 0.5, lam=15.0)
         run(tmp_path / "b", "husd_ddpg", "walker_stand", s + 2, 0.6, lam=1000.0)
     roots = (str(tmp_path / "a"), str(tmp_path / "b"))
-    with pytest.raises(ValueError, match=r"different --mmd-lambda: \{'husd_ddpg': \[15.0, 1000.0\]\}"):
+    with pytest.raises(ValueError, match=r"different --mmd-lambda on one domain: \{'husd_ddpg': \[15.0, 1000.0\]\}"):
         urlb_report.main(urlb_report.Args(runs=roots, out=str(tmp_path / "out"), reps=REPS))
     assert not (tmp_path / "out").exists()
     urlb_report.main(urlb_report.Args(runs=roots, labels=("a", "b"), out=str(tmp_path / "out"), reps=REPS))
@@ -137,6 +137,80 @@ def test_one_exp_name_with_two_estimators_is_refused(tmp_path):
     run(tmp_path, "husd_ddpg_lam1000", "walker_stand", 1, 0.5, lam=1000.0, estimator="hsic")
     with pytest.raises(ValueError, match=r"different --mmd-estimator: \{'husd_ddpg_lam1000': \['hsic', 'incomplete'\]"):
         report(tmp_path, tmp_path / "out")
+
+
+def per_domain_grid(root: Path, rng) -> dict:
+    """Walker and quadruped runs of CIC, the control and two HUSD settings (husd_ddpg_lam1000 on both domains,
+    husd_ddpg_lam100 on quadruped only), 3 seeds; {(method, task, seed): score}."""
+    scores = {}
+    for s in range(3):
+        for t in ("walker_stand", "walker_run", "quadruped_stand", "quadruped_walk"):
+            rows = [("husd_ddpg_lam1000", 1000.0), ("cic_ddpg", None), ("ddpg", None)]
+            rows += [("husd_ddpg_lam100", 100.0)] if t.startswith("quadruped") else []
+            for m, lam in rows:
+                scores[(m, t, s)] = rng.uniform(0.3, 1)
+                run(root, m, t, s, scores[(m, t, s)], lam=lam)
+    return scores
+
+
+def test_combined_row_takes_each_domain_own_setting(tmp_path):
+    """--combine: a row over all tasks made of husd_ddpg_lam1000's walker runs and husd_ddpg_lam100's quadruped
+    runs, named by each domain's lambda, its IQM that of those runs' scores, compared with CIC and the control but
+    not with the setting whose runs it shares; the domain reports show each setting as itself."""
+    scores = per_domain_grid(tmp_path, np.random.default_rng(4))
+    out = tmp_path / "out"
+    report(tmp_path, out, allow_missing=True, combine=("husd_ddpg_rule=walker:husd_ddpg_lam1000,"
+                                                       "quadruped:husd_ddpg_lam100",))
+    saved = json.loads((out / "comparisons.json").read_text())
+    assert saved["display_names"]["husd_ddpg_rule"] == "HUSD (λ: walker 1000, quadruped 100)"
+    assert saved["husd_lambdas"]["husd_ddpg_rule"] == {"walker": 1000.0, "quadruped": 100.0}
+    assert saved["combined"] == {"husd_ddpg_rule": {"walker": "husd_ddpg_lam1000", "quadruped": "husd_ddpg_lam100"}}
+    pairs = {(c["a"], c["b"]) for c in saved["comparisons"]}
+    assert {("husd_ddpg_rule", "cic_ddpg"), ("husd_ddpg_rule", "ddpg")} <= pairs
+    assert not {p for p in pairs if "husd_ddpg_rule" in p and "husd_ddpg_lam1000" in p}  # they share walker's runs
+    mine = [scores[("husd_ddpg_lam1000" if t.startswith("walker") else "husd_ddpg_lam100", t, s)]
+            for t in saved["tasks"] for s in range(3)]
+    aggs = json.loads((out / "aggregates.json").read_text())
+    assert aggs["husd_ddpg_rule"]["IQM"][0] == pytest.approx(stats.trim_mean(mine, 0.25))
+    assert "| HUSD (λ: walker 1000, quadruped 100) vs CIC |" in (out / "report.md").read_text()
+    for d in ("walker", "quadruped"):
+        assert "husd_ddpg_rule" not in json.loads((out / d / "aggregates.json").read_text())
+
+
+def test_one_exp_name_at_each_domain_own_lambda_is_a_per_domain_setting(tmp_path):
+    """The sweep's default lambdas (one a domain) under one exp_name: one row, named by each domain's lambda."""
+    for s in range(2):
+        for t, lam in (("walker_stand", 1000.0), ("quadruped_stand", 100.0)):
+            run(tmp_path, "husd_ddpg", t, s, 0.5 + 0.1 * s, lam=lam)
+            run(tmp_path, "ddpg", t, s, 0.4)
+    report(tmp_path, tmp_path / "out")
+    saved = json.loads((tmp_path / "out" / "comparisons.json").read_text())
+    assert saved["display_names"]["husd_ddpg"] == "HUSD (λ: walker 1000, quadruped 100)"
+    assert saved["husd_lambdas"] == {"husd_ddpg": {"walker": 1000.0, "quadruped": 100.0}}
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("husd_ddpg_rule", "is not of the form NAME=DOMAIN:EXP"),
+    ("husd_ddpg_rule=walker:husd_ddpg_lam1000,quadruped", "is not of the form"),
+    ("husd_ddpg_rule=walker:husd_ddpg_lam1000,cheetah:husd_ddpg_lam100", r"unknown domain\(s\) \['cheetah'\]"),
+    ("husd_ddpg_rule=walker:husd_ddpg_lam1000", "must name two or more domains"),
+    ("husd_ddpg_rule=walker:husd_ddpg_lam1000,walker:husd_ddpg_lam100", "must name two or more domains, each once"),
+    ("rule=walker:husd_ddpg_lam1000,quadruped:husd_ddpg_lam100", "a HUSD row is made of HUSD settings"),
+    ("husd_ddpg_lam1000=walker:husd_ddpg_lam1000,quadruped:husd_ddpg_lam100", "are exp_names of runs"),
+])
+def test_combine_errors(tmp_path, spec, message):
+    per_domain_grid(tmp_path, np.random.default_rng(5))
+    with pytest.raises(ValueError, match=message):
+        report(tmp_path, tmp_path / "out", allow_missing=True, combine=(spec,))
+    assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+def test_combine_needs_several_domains(tmp_path):
+    per_domain_grid(tmp_path, np.random.default_rng(6))
+    with pytest.raises(ValueError, match="--combine needs runs on two or more domains; these cover walker"):
+        report(tmp_path, tmp_path / "out", tasks=("walker_stand", "walker_run"),
+               combine=("husd_ddpg_rule=walker:husd_ddpg_lam1000,quadruped:husd_ddpg_lam100",))
+    assert not (tmp_path / "out").exists()
 
 
 def test_several_domains_report_each_domain_and_all_tasks(tmp_path):

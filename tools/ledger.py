@@ -124,6 +124,7 @@ ALL = "results/urlb_reduced/comparisons.json"
 MAZE, MMD_MI = "results/maze/summary.json", "results/maze/mmd_vs_mi.json"
 SWEEP, SWEEP_REPEAT = "results/skill_sweep/skill_sweep.json", "results/skill_sweep/repeat/skill_sweep.json"
 SMALL_LAMBDAS, LARGE_LAMBDAS = ("10", "15", "100", "1000"), ("10000", "100000")
+RULE = "HUSD (λ: walker 1000, quadruped 100)"  # the all-task report's --combine row: each domain's rule lambda
 FULL = "12 tasks (walker, quadruped, jaco), 12 seeds, 2M pretraining frames, width 1024"
 
 CLAIMS = (
@@ -178,6 +179,9 @@ CLAIMS = (
     Claim('"HUSD consistently surpasses CIC": jaco', "Sec. 4.2.2, Table 4", untested="HUSD's runs on jaco's 4 tasks"),
     Claim('"HUSD consistently surpasses CIC": walker and quadruped together (IQM over 8 tasks)',
           "Sec. 4.2.2, Table 4", ALL, ("HUSD (λ=1000) vs CIC",)),
+    Claim('"HUSD consistently surpasses CIC": walker and quadruped together, HUSD at each domain\'s own λ (walker '
+          "1000, quadruped 100)", "Sec. 4.2.2, Table 4", ALL, (f"{RULE} vs CIC",),
+          readme="URLB: HUSD above CIC on walker and quadruped together, each domain at its own λ (Table 4)"),
     Claim('"HUSD consistently surpasses CIC across 11/12 tasks", per task on the tasks tested here',
           "Sec. 4.2.2, Table 4", ALL, tasks_of="HUSD (λ=1000) vs CIC", of=(11, 12)),
     Claim('"HUSD consistently surpasses CIC across 11/12 tasks"', "Sec. 4.2.2, Table 4", untested=FULL,
@@ -194,6 +198,8 @@ CLAIMS = (
     Claim("pretrained skills help finetuning: walker and quadruped together", "Sec. 4.2, Fig. 5", ALL,
           ("HUSD (λ=1000) vs DDPG, no pretraining",),
           readme="URLB: pretraining helps finetuning, walker and quadruped (Sec. 4.2)"),
+    Claim("pretrained skills help finetuning: walker and quadruped together, HUSD at each domain's own λ",
+          "Sec. 4.2, Fig. 5", ALL, (f"{RULE} vs DDPG, no pretraining",)),
     Claim('open direction: "MMD as an alternative approximation for Mutual Information" (MMD^2 ranks the skill sets '
           "as I(final; z) does: Spearman's rho above 0)", "Sec. 5", MMD_MI, ("final",),
           readme="MMD as an approximation of mutual information (Sec. 5, open)"),
@@ -256,14 +262,18 @@ def one(values: set, what: str):
     return next(iter(values))
 
 
-def husd_label(cfgs: list[dict]) -> str:
-    """`HUSD (λ=1000), incomplete U-statistic` from the runs' configs (several lambdas: listed)."""
+def husd_label(cfgs: list[dict], per_domain: dict[str, dict] | None = None) -> str:
+    """`HUSD (λ=1000), incomplete U-statistic` from the runs' configs (several lambdas: listed); with `per_domain`
+    ({domain: a config.json of that domain's runs}, a row made of one setting per domain) each domain's lambda:
+    `HUSD (λ: walker 1000, quadruped 100), incomplete U-statistic`."""
     if not cfgs:
         raise ValueError("no config.json for a HUSD row of the ledger")
     lams = sorted({float(c["mmd_lambda"]) for c in cfgs})
     # a config.json without `mmd_estimator` predates the flag: its run used the one estimator there was, the paper's
     est = one({c.get("mmd_estimator", PAPER_ESTIMATOR) for c in cfgs}, "the estimator")
-    return f"HUSD (λ={', '.join(f'{lam:g}' for lam in lams)}), {ESTIMATORS.get(est, est)}"
+    shown = (": " + ", ".join(f"{d} {float(c['mmd_lambda']):g}" for d, c in per_domain.items()) if per_domain
+             else "=" + ", ".join(f"{lam:g}" for lam in lams))
+    return f"HUSD (λ{shown}), {ESTIMATORS.get(est, est)}"
 
 
 def frames(n: int) -> str:
@@ -315,12 +325,17 @@ def read_urlb(root: Path, claim: Claim, report: dict, row: Row) -> None:
     present = [c for c in found if c]
     husd = sorted({side for c in present for side in (c["a"], c["b"]) if side.startswith("husd")})
     domains = sorted({t.split("_")[0] for t in report["tasks"]}, key=["walker", "quadruped", "jaco"].index)
-    cfgs = [c for d in domains for exp in husd for c in configs(root, report["runs"], d, exp)]
+    combined = report.get("combined", {})  # a --combine row: each domain's runs are those of its own exp_name
+    parts = [(d, combined.get(exp, {}).get(d, exp)) for exp in husd for d in domains]
+    cfgs = [c for d, exp in parts for c in configs(root, report["runs"], d, exp)]
     if cfgs:
-        row.husd = husd_label(cfgs)
+        row.husd = husd_label(cfgs, {d: c for d, exp in parts for c in configs(root, report["runs"], d, exp)}
+                              if any(exp in combined for exp in husd) else None)
         width = one({c["hidden_dim"] for c in cfgs}, "the width")
         train = one({c["num_train_frames"] for c in cfgs}, "the frames")
-        seeds = set.union(*(kept_seeds(root, report["runs"], report["tasks"], exp) for exp in husd))
+        seeds = set.union(*(set.intersection(*(kept_seeds(root, report["runs"], [
+            t for t in report["tasks"] if t.startswith(d + "_")], combined.get(exp, {}).get(d, exp)) for d in domains))
+            for exp in husd))
         n = len(report["tasks"])
         row.scale = (f"{' + '.join(domains)} ({n} task{'s' if n != 1 else ''}), width {width}, {frames(train)} "
                      f"pretraining frames, {len(seeds)} seed{'s' if len(seeds) != 1 else ''}")

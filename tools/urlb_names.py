@@ -4,7 +4,8 @@
 A method is an exp_name, with " (label)" after it when `tools/urlb_report.py --labels` labels its folder. Every
 exp_name starting with FOCUS is a HUSD setting, named by its HusdSetting: the mmd_lambda and the MMD estimator of
 its runs' config.json ("HUSD (λ=1000)"; the estimator is named only where it is not the paper's:
-"HUSD (λ=1000, HSIC)"). The settings of a report are passed to `display` as a read-only mapping (husd_settings in
+"HUSD (λ=1000, HSIC)"; a setting whose runs take each domain's own lambda lists them: "HUSD (λ: walker 1000,
+quadruped 100)"). The settings of a report are passed to `display` as a read-only mapping (husd_settings in
 tools/urlb_report.py builds it from the runs), so that a name depends on the runs given and on nothing else.
 """
 
@@ -28,9 +29,16 @@ ESTIMATOR_NAMES = {"hsic": "HSIC"}
 
 @dataclass(frozen=True)
 class HusdSetting:
-    """What names a HUSD setting: the mmd_lambda and the --mmd-estimator of its runs."""
+    """What names a HUSD setting: the mmd_lambda and the --mmd-estimator of its runs; `per_domain`, ((domain,
+    lambda), ...) in urlb_env.DOMAINS order, where its runs take one lambda a domain and not the same one on every
+    domain (mmd_lambda is then NaN)."""
     mmd_lambda: float
     estimator: str = PAPER_ESTIMATOR
+    per_domain: tuple[tuple[str, float], ...] = ()
+
+    def lambdas(self) -> float | dict[str, float]:
+        """The lambda, or {domain: lambda} for a per-domain setting (comparisons.json's husd_lambdas)."""
+        return dict(self.per_domain) if self.per_domain else self.mmd_lambda
 
 
 HusdSettings = Mapping[str, HusdSetting]
@@ -42,10 +50,12 @@ def is_husd(method: str) -> bool:
     return method.partition(" (")[0].startswith(FOCUS)
 
 
-def setting_name(mmd_lambda: float, estimator: str = PAPER_ESTIMATOR, exp_name: str = "") -> str:
+def setting_name(mmd_lambda: float, estimator: str = PAPER_ESTIMATOR, exp_name: str = "",
+                 per_domain: tuple[tuple[str, float], ...] = ()) -> str:
     """A HUSD setting's name: "HUSD (λ=1000)", the estimator beside the lambda where it is not the paper's
-    ("HUSD (λ=1000, HSIC)"), and `exp_name` last where one is given ("HUSD (λ=15, husd_ddpg_lam15)")."""
-    parts = [f"λ={mmd_lambda:g}"]
+    ("HUSD (λ=1000, HSIC)"), and `exp_name` last where one is given ("HUSD (λ=15, husd_ddpg_lam15)"); with
+    `per_domain`, each domain's lambda ("HUSD (λ: walker 1000, quadruped 100)")."""
+    parts = [("λ: " + ", ".join(f"{d} {lam:g}" for d, lam in per_domain)) if per_domain else f"λ={mmd_lambda:g}"]
     if estimator != PAPER_ESTIMATOR:
         parts.append(ESTIMATOR_NAMES.get(estimator, estimator))
     if exp_name:
@@ -63,7 +73,7 @@ def display(method: str, settings: HusdSettings) -> str:
         mine = settings[method]
         twin = any(m != method and m.partition(" (")[2] == label and s == mine and m.partition(" (")[0] < name
                    for m, s in settings.items())
-        shown = setting_name(mine.mmd_lambda, mine.estimator, name if twin else "")
+        shown = setting_name(mine.mmd_lambda, mine.estimator, name if twin else "", mine.per_domain)
     else:
         shown = DISPLAY_NAMES.get(name, name)
     return shown + (f" ({label}" if sep else "")

@@ -37,6 +37,9 @@ the code can be set side by side. A HUSD setting is named by its lambda and, whe
 estimator ("HUSD (λ=1000)", "HUSD (λ=1000, HSIC)": `tools/urlb_names.py`). For the HUSD pretraining runs under
 --runs with a logged MMD share: `OUT/mmd_share.md`, `.json` and `.png` (`tools/urlb_mmd.py`), and the share against
 the finetuning outcome in report.md and comparisons.json (`tools/urlb_mmd_outcome.py`).
+--combine NAME=DOMAIN:EXP,... adds to the report over several domains a row made of one method per domain (HUSD
+at each domain's own lambda: "HUSD (λ: walker 1000, quadruped 100)"); the domain reports show each EXP as itself,
+and a combined row is not compared with a method whose runs it shares.
 
 A method must have the same seeds on every task: a missing run is an error that names it (or, with
 --allow-missing, the seeds it lacks are dropped for that method, a method with no seed finished on every
@@ -52,7 +55,7 @@ import math
 import sys
 import textwrap
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
 from types import MappingProxyType
 from typing import Literal
@@ -158,6 +161,10 @@ class Args:
     domain_reports: bool = True
     """when the runs span several domains, also write each domain's report into OUT/<domain>/; with
     --no-domain-reports only the report over all tasks (a second all-task report beside a study's domain reports)"""
+    combine: tuple[str, ...] = ()
+    """rows of the report over several domains made of one method per domain, each NAME=DOMAIN:EXP,DOMAIN:EXP
+    (e.g. husd_ddpg_rule=walker:husd_ddpg_lam1000,quadruped:husd_ddpg_lam100): NAME's runs are EXP's runs on its
+    DOMAIN's tasks; NAME is a HUSD setting when its EXPs are"""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -243,19 +250,65 @@ def collect(root: Path, label: str = "") -> tuple[list[RunResult], list[str]]:
 
 def husd_settings(results: list[RunResult]) -> HusdSettings:
     """{HUSD method: its HusdSetting (lambda and MMD estimator)}, read-only, for display(); a method whose runs were
-    trained at different lambdas, or with different estimators, is an error."""
-    seen: dict[str, set[HusdSetting]] = {}
+    trained with different estimators, or at different lambdas on one domain, is an error. A method with one lambda
+    a domain that is not the same on every domain (the sweep's default lambdas, or a --combine row) is a per-domain
+    setting."""
+    seen: dict[str, dict[str, set[HusdSetting]]] = {}
     for r in results:
         if r.mmd_lambda is not None:
-            seen.setdefault(r.method, set()).add(HusdSetting(r.mmd_lambda, r.mmd_estimator or PAPER_ESTIMATOR))
-    for what, flag, suffix in (("mmd_lambda", "--mmd-lambda", "_lam<value>"),
-                               ("estimator", "--mmd-estimator", "_hsic")):
-        mixed = {m: sorted({getattr(s, what) for s in v}) for m, v in seen.items()}
+            seen.setdefault(r.method, {}).setdefault(urlb_env.domain_of(r.task), set()).add(
+                HusdSetting(r.mmd_lambda, r.mmd_estimator or PAPER_ESTIMATOR))
+    for what, flag, suffix, within in (("mmd_lambda", "--mmd-lambda", "_lam<value>", True),
+                                       ("estimator", "--mmd-estimator", "_hsic", False)):
+        mixed = {m: sorted({getattr(s, what) for s in v}) for m, by in seen.items()
+                 for v in (by.values() if within else [set().union(*by.values())])}
         mixed = {m: v for m, v in mixed.items() if len(v) > 1}
         if mixed:
-            raise ValueError(f"runs of one exp_name at different {flag}: {mixed}; give each setting its own "
-                             f"exp_name (tools/sweep.py --exp-name-suffix {suffix})")
-    return MappingProxyType({m: next(iter(v)) for m, v in seen.items()})
+            raise ValueError(f"runs of one exp_name at different {flag}{' on one domain' if within else ''}: "
+                             f"{mixed}; give each setting its own exp_name (tools/sweep.py --exp-name-suffix "
+                             f"{suffix})")
+    out = {}
+    for m, by in seen.items():
+        one = {d: next(iter(v)) for d, v in by.items()}
+        lams = {s.mmd_lambda for s in one.values()}
+        est = next(iter(one.values())).estimator
+        out[m] = (next(iter(one.values())) if len(lams) == 1 else HusdSetting(
+            math.nan, est, tuple((d, one[d].mmd_lambda) for d in urlb_env.DOMAINS if d in one)))
+    return MappingProxyType(out)
+
+
+def parse_combine(specs: tuple[str, ...]) -> dict[str, dict[str, str]]:
+    """--combine's rows, {NAME: {domain: exp_name}}; a malformed one is an error that says what is allowed."""
+    out: dict[str, dict[str, str]] = {}
+    form = "NAME=DOMAIN:EXP,DOMAIN:EXP (e.g. husd_ddpg_rule=walker:husd_ddpg_lam1000,quadruped:husd_ddpg_lam100)"
+    for spec in specs:
+        name, eq, rest = spec.partition("=")
+        parts = [p.partition(":") for p in rest.split(",")] if rest else []
+        if not eq or not name or not parts or any(not d or not c or not e for d, c, e in parts):
+            raise ValueError(f"--combine {spec!r} is not of the form {form}")
+        bad = sorted({d for d, _, _ in parts} - set(urlb_env.DOMAINS))
+        if bad:
+            raise ValueError(f"--combine {spec!r}: unknown domain(s) {bad}; allowed: {', '.join(urlb_env.DOMAINS)}")
+        domains = [d for d, _, _ in parts]
+        if len(set(domains)) != len(domains) or len(domains) < 2:
+            raise ValueError(f"--combine {spec!r} must name two or more domains, each once; got {domains}")
+        if any(is_husd(e) != is_husd(name) for _, _, e in parts):
+            raise ValueError(f"--combine {spec!r}: NAME starts with {FOCUS} exactly when its methods do (a HUSD "
+                             "row is made of HUSD settings)")
+        if name in out:
+            raise ValueError(f"--combine names {name!r} twice")
+        out[name] = {d: e for d, _, e in parts}
+    return out
+
+
+def combined_runs(results: list[RunResult], combos: dict[str, dict[str, str]]) -> list[RunResult]:
+    """The runs of --combine's rows: each one's EXP's runs on its DOMAIN's tasks, under NAME; a NAME that is the
+    exp_name of a run is an error."""
+    clash = sorted(set(combos) & {r.method for r in results})
+    if clash:
+        raise ValueError(f"--combine names {clash} are exp_names of runs under --runs; choose other names")
+    return [replace(r, method=name) for name, parts in combos.items() for r in results
+            if parts.get(urlb_env.domain_of(r.task)) == r.method]
 
 
 def build_matrices(results: list[RunResult], expert_table: str, allow_missing: bool
@@ -367,6 +420,15 @@ def comparison_pairs(methods, labels: tuple[str, ...] = ()) -> list[tuple[str, s
     focus = [m for m in methods if is_husd(m)]
     pairs = [(f, m) for i, f in enumerate(focus) for m in methods if m != f and m not in focus[i + 1:]]
     return pairs + [(m, CONTROL) for m in methods if CONTROL in methods and m != CONTROL and m not in focus]
+
+
+def distinct_pairs(results: list[RunResult], methods, labels: tuple[str, ...] = ()) -> list[tuple[str, str]]:
+    """comparison_pairs without the pairs of two methods that share runs (a --combine row and a method it is made
+    of): a difference between them is partly a method against itself."""
+    paths: dict[str, set[Path]] = {}
+    for r in results:
+        paths.setdefault(r.method, set()).add(r.path)
+    return [(x, y) for x, y in comparison_pairs(methods, labels) if not paths.get(x, set()) & paths.get(y, set())]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -941,7 +1003,8 @@ def analyse(results: list[RunResult], a: Args, random: dict[str, dict], settings
     aggs = aggregates(matrices, a.reps, a.seed)
     lasts = score_matrices(results, kept, tasks, a.expert_table, last_mean_score)
     blocks = snapshot_blocks(results, kept, tasks)
-    comps = comparisons(matrices, lasts, comparison_pairs(kept, a.labels), tasks, a.reps, a.seed, settings, blocks)
+    comps = comparisons(matrices, lasts, distinct_pairs(results, kept, a.labels), tasks, a.reps, a.seed, settings,
+                        blocks)
     paper = paper_order(matrices, tasks, a.expert_table)
     curves = learning_curves(results, kept, tasks, a.expert_table)
     return Analysis(results, settings, kept, tasks, notes, aggs, blocks, comps, paper, curves,
@@ -959,9 +1022,11 @@ def comparisons_json(an: Analysis, a: Args, scope: str, mmd: tuple[dict, list[st
         "reps": a.reps, "seed": a.seed, "expert_table": a.expert_table, "runs": list(roots(a)),
         **({"scope": scope} if scope else {}),
         "tasks": tasks, "display_names": {m: display(m, settings) for m in by_name(kept)},
-        **({"husd_lambdas": {m: settings[m].mmd_lambda for m in husd}} if husd else {}),
+        **({"husd_lambdas": {m: settings[m].lambdas() for m in husd}} if husd else {}),
         **({"husd_estimators": {m: settings[m].estimator for m in husd}}
            if any(settings[m].estimator != PAPER_ESTIMATOR for m in husd) else {}),
+        **({"combined": combined} if (combined := {m: v for m, v in parse_combine(a.combine).items() if m in kept})
+           else {}),
         "clusters": {m: [[tasks[i] for i in blk] for blk in an.blocks[m]] for m in by_name(kept)},
         "seeds": {m: kept[m] for m in by_name(kept)}, "final": final_scores(an.curves),
         "comparisons": an.comps, "paper": an.paper, **({"mmd_share": mmd[0]} if mmd and mmd[0]["runs"] else {}),
@@ -1041,8 +1106,8 @@ def write_domains(results: list[RunResult], unfinished: list[str], a: Args, out:
         per_domain[d] = write_report(runs, [u for u in unfinished if f"/{d}_" in u or f"/{d}/" in u], a, out / d,
                                      random, settings, scope=d, mmd=urlb_mmd_outcome.mmd_of_domain(*mmd, d))
     try:
-        return write_report(results, unfinished, a, out, random, settings, scope="all", domains=per_domain or None,
-                            mmd=mmd)
+        return write_report(results + combined_runs(results, parse_combine(a.combine)), unfinished, a, out, random,
+                            settings, scope="all", domains=per_domain or None, mmd=mmd)
     except ValueError as e:
         if not a.allow_missing or "on every task" not in str(e):
             raise
@@ -1083,6 +1148,8 @@ def command(a: Args) -> str:
         parts.append("--allow-missing")
     if not a.domain_reports:
         parts.append("--no-domain-reports")
+    if a.combine:
+        parts += ["--combine", *a.combine]
     if a.label:
         parts += ["--label", f'"{a.label}"']
     return " ".join(parts)
@@ -1093,7 +1160,7 @@ def roots(a: Args) -> tuple[str, ...]:
 
 
 def check_args(a: Args) -> None:
-    """Stop on a bad --reps, --labels or --tasks before anything is read."""
+    """Stop on a bad --reps, --labels, --tasks or --combine before anything is read."""
     if a.reps < 1:
         raise ValueError(f"--reps must be >= 1, got {a.reps}")
     if a.labels and len(a.labels) != len(roots(a)):
@@ -1101,6 +1168,7 @@ def check_args(a: Args) -> None:
     bad = [t for t in a.tasks if t not in urlb_env.TASKS]
     if bad:
         raise ValueError(f"unknown task(s) {bad}; allowed: {', '.join(urlb_env.TASKS)}")
+    parse_combine(a.combine)
 
 
 def collect_all(a: Args) -> tuple[list[RunResult], list[str], HusdSettings]:
@@ -1112,7 +1180,7 @@ def collect_all(a: Args) -> tuple[list[RunResult], list[str], HusdSettings]:
         r, u = collect(Path(root), label)
         results += r
         unfinished += u
-    settings = husd_settings(results)
+    settings = husd_settings(results + combined_runs(results, parse_combine(a.combine)))
     if a.tasks:
         results = [r for r in results if r.task in a.tasks]
     if a.methods:
@@ -1127,6 +1195,8 @@ def main(a: Args) -> dict:
     random = random_reference(a, list(urlb_env.TASKS))  # a bad --random-returns stops here, before the bootstrap
     results, unfinished, settings = collect_all(a)
     domains = [d for d in urlb_env.DOMAINS if any(urlb_env.domain_of(r.task) == d for r in results)]
+    if a.combine and len(domains) < 2:
+        raise ValueError(f"--combine needs runs on two or more domains; these cover {', '.join(domains)}")
     out, run_roots = Path(a.out), [Path(r) for r in roots(a)]
     urlb_costs.write_costs(run_roots, out, command(a))
     mmd = urlb_mmd_outcome.write_shares(results, run_roots, out, a.expert_table, command(a))
