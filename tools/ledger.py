@@ -121,10 +121,12 @@ class Claim:
 MAZES = ("square_a", "square_tree")
 WALKER, QUADRUPED = "results/urlb_reduced/walker/comparisons.json", "results/urlb_reduced/quadruped/comparisons.json"
 ALL = "results/urlb_reduced/comparisons.json"
+JACO, TWELVE = "results/urlb_reduced/jaco/comparisons.json", "results/urlb_reduced/all_tasks/comparisons.json"
 MAZE, MMD_MI = "results/maze/summary.json", "results/maze/mmd_vs_mi.json"
 SWEEP, SWEEP_REPEAT = "results/skill_sweep/skill_sweep.json", "results/skill_sweep/repeat/skill_sweep.json"
 SMALL_LAMBDAS, LARGE_LAMBDAS = ("10", "15", "100", "1000"), ("10000", "100000")
 RULE = "HUSD (λ: walker 1000, quadruped 100)"  # the all-task report's --combine row: each domain's rule lambda
+RULE12 = "HUSD (λ: walker 1000, quadruped 100, jaco 100)"  # the same over all 12 tasks (all_tasks/)
 FULL = "12 tasks (walker, quadruped, jaco), 12 seeds, 2M pretraining frames, width 1024"
 
 CLAIMS = (
@@ -176,7 +178,9 @@ CLAIMS = (
     Claim('"HUSD consistently surpasses CIC": quadruped, HUSD with the HSIC estimator at its rule\'s λ (1000)',
           "Sec. 4.2.2, Table 4", QUADRUPED, ("HUSD (λ=1000, HSIC) vs CIC",),
           readme="URLB: the same with the HSIC estimator (its λ, 1000)"),
-    Claim('"HUSD consistently surpasses CIC": jaco', "Sec. 4.2.2, Table 4", untested="HUSD's runs on jaco's 4 tasks"),
+    Claim('"HUSD consistently surpasses CIC": jaco (IQM over its 4 tasks), HUSD at jaco\'s own λ (100, its pilot\'s '
+          "choice)", "Sec. 4.2.2, Table 4", JACO, ("HUSD (λ=100) vs CIC",), untested="HUSD's runs on jaco's 4 tasks",
+          readme="URLB: HUSD above CIC on jaco (Table 4), at jaco's own λ (100)"),
     Claim('"HUSD consistently surpasses CIC": walker and quadruped together (IQM over 8 tasks)',
           "Sec. 4.2.2, Table 4", ALL, ("HUSD (λ=1000) vs CIC",)),
     Claim('"HUSD consistently surpasses CIC": walker and quadruped together, HUSD at each domain\'s own λ (walker '
@@ -184,6 +188,12 @@ CLAIMS = (
           readme="URLB: HUSD above CIC on walker and quadruped together, each domain at its own λ (Table 4)"),
     Claim('"HUSD consistently surpasses CIC across 11/12 tasks", per task on the tasks tested here',
           "Sec. 4.2.2, Table 4", ALL, tasks_of="HUSD (λ=1000) vs CIC", of=(11, 12)),
+    Claim('"HUSD consistently surpasses CIC": all three domains together (IQM over the 12 tasks), HUSD at each '
+          "domain's own λ", "Sec. 4.2.2, Table 4", TWELVE, (f"{RULE12} vs CIC",),
+          untested="HUSD's runs on all 12 tasks"),
+    Claim('"HUSD consistently surpasses CIC across 11/12 tasks", per task over the 12 tasks, HUSD at each '
+          "domain's own λ", "Sec. 4.2.2, Table 4", TWELVE, tasks_of=f"{RULE12} vs CIC", of=(11, 12),
+          untested="HUSD's runs on all 12 tasks"),
     Claim('"HUSD consistently surpasses CIC across 11/12 tasks"', "Sec. 4.2.2, Table 4", untested=FULL,
           readme='URLB: "surpasses CIC across 11/12 tasks" (Table 4)'),
     Claim('pretrained skills "can be later utilised during finetuning" (URLB\'s premise: HUSD above the '
@@ -200,6 +210,8 @@ CLAIMS = (
           readme="URLB: pretraining helps finetuning, walker and quadruped (Sec. 4.2)"),
     Claim("pretrained skills help finetuning: walker and quadruped together, HUSD at each domain's own λ",
           "Sec. 4.2, Fig. 5", ALL, (f"{RULE} vs DDPG, no pretraining",)),
+    Claim("pretrained skills help finetuning: jaco, HUSD at jaco's own λ (100)", "Sec. 4.2, Fig. 5", JACO,
+          ("HUSD (λ=100) vs DDPG, no pretraining",), untested="HUSD's runs on jaco's 4 tasks"),
     Claim('open direction: "MMD as an alternative approximation for Mutual Information" (MMD^2 ranks the skill sets '
           "as I(final; z) does: Spearman's rho above 0)", "Sec. 5", MMD_MI, ("final",),
           readme="MMD as an approximation of mutual information (Sec. 5, open)"),
