@@ -462,11 +462,13 @@ MARKERS = {
                 ("verdicts", "results/urlb_scratch/walk_sets/comparisons.json"),
                 *[(k, f"results/urlb_reduced/{d}comparisons.json")
                   for k, d in (("scores", "walker/"), ("verdicts", "walker/"), ("verdicts", "quadruped/"),
-                               ("verdicts", ""), ("verdicts", "walker/"), ("verdicts", "walker/"),
+                               ("verdicts", ""), ("verdicts", "jaco/"), ("verdicts", "all_tasks/"),
+                               ("verdicts", "walker/"), ("verdicts", "walker/"),
                                ("verdicts", "quadruped/"), ("verdicts", "quadruped/"), ("verdicts", ""),
                                ("verdicts", "walker/"), ("verdicts", "walker/"), ("order", "walker/"),
                                ("scores", "quadruped/"), ("verdicts", "quadruped/"), ("verdicts", "quadruped/"),
                                ("verdicts", ""), ("order", "quadruped/"), ("order_focus", "quadruped/"),
+                               ("order", "jaco/"), ("order_focus", "jaco/"),
                                ("scores", "jaco/"), ("verdicts", "jaco/"), ("scores", "all_tasks/"),
                                ("verdicts", "all_tasks/"))],
                 ("sweep", "results/skill_sweep/skill_sweep.json"),
@@ -491,11 +493,12 @@ def test_generated_tables_in_the_docs_are_their_files_rendered(page):
 
 
 RUNS, QUAD = "results/urlb_reduced/runs.json", "results/urlb_reduced/quadruped/comparisons.json"
+JACO = "results/urlb_reduced/jaco/comparisons.json"
 SWEEP, SWEEP_REPEAT = "results/skill_sweep/skill_sweep.json", "results/skill_sweep/repeat/skill_sweep.json"
 SPANS = {
     "README.md": [("husd_row", QUAD)],
-    "urlb.md": [*[("husd_row", QUAD)] * 4, ("runs_list", RUNS), ("runs_cost", RUNS), ("runs_cost", RUNS),
-                *[("seeds", "results/urlb_reduced/jaco/comparisons.json")] * 2, *[("sweep", SWEEP)] * 2,
+    "urlb.md": [("seeds", JACO), *[("husd_row", QUAD)] * 4, ("runs_list", RUNS), ("runs_cost", RUNS),
+                ("runs_cost", RUNS), *[("seeds", JACO)] * 3, *[("husd_row", JACO)] * 3, *[("sweep", SWEEP)] * 2,
                 *[("sweep", SWEEP)] * 3, *[("sweep", SWEEP_REPEAT)] * 3],
 }
 """the sentences of each page that tools/docs_text.py renders (kind, file), in order: none may be dropped"""
