@@ -205,6 +205,21 @@ def test_combine_errors(tmp_path, spec, message):
     assert not (tmp_path / "out").exists()  # refused before anything is written
 
 
+def test_combine_refuses_methods_that_leave_its_parts_out(tmp_path):
+    """--methods filters runs before --combine builds its row: a row whose parts are left out would silently be
+    empty, so it is an error that names them; keeping the parts builds the row."""
+    per_domain_grid(tmp_path, np.random.default_rng(7))
+    spec = ("husd_ddpg_rule=walker:husd_ddpg_lam1000,quadruped:husd_ddpg_lam100",)
+    with pytest.raises(ValueError, match="--combine husd_ddpg_rule is made of husd_ddpg_lam100, which --methods "
+                                         "leaves out"):
+        report(tmp_path, tmp_path / "out", allow_missing=True, combine=spec, methods=("husd_ddpg_lam1000", "cic_ddpg"))
+    assert not (tmp_path / "out").exists()
+    report(tmp_path, tmp_path / "out", allow_missing=True, combine=spec,
+           methods=("husd_ddpg_lam1000", "husd_ddpg_lam100", "cic_ddpg"))
+    saved = json.loads((tmp_path / "out" / "comparisons.json").read_text())
+    assert "husd_ddpg_rule" in saved["seeds"]
+
+
 def test_combine_needs_several_domains(tmp_path):
     per_domain_grid(tmp_path, np.random.default_rng(6))
     with pytest.raises(ValueError, match="--combine needs runs on two or more domains; these cover walker"):

@@ -164,7 +164,7 @@ class Args:
     combine: tuple[str, ...] = ()
     """rows of the report over several domains made of one method per domain, each NAME=DOMAIN:EXP,DOMAIN:EXP
     (e.g. husd_ddpg_rule=walker:husd_ddpg_lam1000,quadruped:husd_ddpg_lam100): NAME's runs are EXP's runs on its
-    DOMAIN's tasks; NAME is a HUSD setting when its EXPs are"""
+    DOMAIN's tasks; NAME is a HUSD setting when its EXPs are; with --methods, its EXPs must be among them"""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1160,7 +1160,8 @@ def roots(a: Args) -> tuple[str, ...]:
 
 
 def check_args(a: Args) -> None:
-    """Stop on a bad --reps, --labels, --tasks or --combine before anything is read."""
+    """Stop on a bad --reps, --labels, --tasks or --combine (one whose methods --methods leaves out) before
+    anything is read."""
     if a.reps < 1:
         raise ValueError(f"--reps must be >= 1, got {a.reps}")
     if a.labels and len(a.labels) != len(roots(a)):
@@ -1168,7 +1169,11 @@ def check_args(a: Args) -> None:
     bad = [t for t in a.tasks if t not in urlb_env.TASKS]
     if bad:
         raise ValueError(f"unknown task(s) {bad}; allowed: {', '.join(urlb_env.TASKS)}")
-    parse_combine(a.combine)
+    for name, parts in parse_combine(a.combine).items():
+        left_out = [e for e in parts.values() if a.methods and e not in a.methods]
+        if left_out:
+            raise ValueError(f"--combine {name} is made of {', '.join(left_out)}, which --methods leaves out; add "
+                             f"them to --methods (it keeps: {', '.join(a.methods)}) or drop the --combine")
 
 
 def collect_all(a: Args) -> tuple[list[RunResult], list[str], HusdSettings]:
