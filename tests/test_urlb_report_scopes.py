@@ -177,6 +177,16 @@ def test_combined_row_takes_each_domain_own_setting(tmp_path):
         assert "husd_ddpg_rule" not in json.loads((out / d / "aggregates.json").read_text())
 
 
+def test_one_exp_name_at_two_lambdas_on_one_domain_is_refused_whichever_domain(tmp_path):
+    """Two lambdas on quadruped (read before walker) under one exp_name are refused, as on walker."""
+    for s in range(2):
+        run(tmp_path, "husd_ddpg", "quadruped_stand", s, 0.5, lam=100.0 if s else 1000.0)
+        run(tmp_path, "husd_ddpg", "walker_stand", s, 0.5, lam=1000.0)
+    with pytest.raises(ValueError, match=r"different --mmd-lambda on one domain: \{'husd_ddpg': \[100.0, 1000.0\]\}"):
+        report(tmp_path, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
 def test_one_exp_name_at_each_domain_own_lambda_is_a_per_domain_setting(tmp_path):
     """The sweep's default lambdas (one a domain) under one exp_name: one row, named by each domain's lambda."""
     for s in range(2):

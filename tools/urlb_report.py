@@ -260,9 +260,9 @@ def husd_settings(results: list[RunResult]) -> HusdSettings:
                 HusdSetting(r.mmd_lambda, r.mmd_estimator or PAPER_ESTIMATOR))
     for what, flag, suffix, within in (("mmd_lambda", "--mmd-lambda", "_lam<value>", True),
                                        ("estimator", "--mmd-estimator", "_hsic", False)):
-        mixed = {m: sorted({getattr(s, what) for s in v}) for m, by in seen.items()
-                 for v in (by.values() if within else [set().union(*by.values())])}
-        mixed = {m: v for m, v in mixed.items() if len(v) > 1}
+        mixed = {m: vals for m, by in seen.items()
+                 for v in (by.values() if within else [set().union(*by.values())])
+                 if len(vals := sorted({getattr(s, what) for s in v})) > 1}
         if mixed:
             raise ValueError(f"runs of one exp_name at different {flag}{' on one domain' if within else ''}: "
                              f"{mixed}; give each setting its own exp_name (tools/sweep.py --exp-name-suffix "
