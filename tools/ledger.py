@@ -339,10 +339,10 @@ def read_urlb(root: Path, claim: Claim, report: dict, row: Row) -> None:
     domains = sorted({t.split("_")[0] for t in report["tasks"]}, key=["walker", "quadruped", "jaco"].index)
     combined = report.get("combined", {})  # a --combine row: each domain's runs are those of its own exp_name
     parts = [(d, combined.get(exp, {}).get(d, exp)) for exp in husd for d in domains]
-    cfgs = [c for d, exp in parts for c in configs(root, report["runs"], d, exp)]
+    found_cfgs = [(d, c) for d, exp in parts for c in configs(root, report["runs"], d, exp)]
+    cfgs = [c for _, c in found_cfgs]
     if cfgs:
-        row.husd = husd_label(cfgs, {d: c for d, exp in parts for c in configs(root, report["runs"], d, exp)}
-                              if any(exp in combined for exp in husd) else None)
+        row.husd = husd_label(cfgs, dict(found_cfgs) if any(exp in combined for exp in husd) else None)
         width = one({c["hidden_dim"] for c in cfgs}, "the width")
         train = one({c["num_train_frames"] for c in cfgs}, "the frames")
         seeds = set.union(*(set.intersection(*(kept_seeds(root, report["runs"], [
